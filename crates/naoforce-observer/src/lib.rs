@@ -1,0 +1,1 @@
+//! naoforce observer crate.

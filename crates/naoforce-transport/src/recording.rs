@@ -1,0 +1,1 @@
+//! The recording format (docs/recording-format.md). Owned by the observer work.

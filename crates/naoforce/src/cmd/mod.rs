@@ -1,0 +1,12 @@
+//! One module per subcommand. Each has `Args` (clap) and `run(Args) -> anyhow::Result<ExitCode>`.
+
+pub mod check_config;
+pub mod demo;
+pub mod estimate;
+pub mod generate;
+pub mod keys;
+pub mod kinematics;
+pub mod record;
+pub mod replay;
+pub mod run;
+pub mod score;
