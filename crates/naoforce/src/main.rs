@@ -9,6 +9,7 @@ use std::process::ExitCode;
 
 mod cmd;
 mod config;
+mod daemon;
 
 #[derive(Parser, Debug)]
 #[command(name = "naoforce", version, about = "External-force observer for the NAO humanoid robot", long_about = None)]
