@@ -1,1 +1,11 @@
-//! naoforce observer crate.
+//! naoforce observer: turns one tick of FSR, IMU and joint readings into an external-force
+//! estimate (Hawley & Suleiman, Humanoids 2016, extended). Pure and deterministic: no I/O,
+//! no clock, no allocation per step.
+
+pub mod config;
+pub mod estimate;
+pub mod scenario;
+pub mod score;
+
+pub use config::ObserverConfig;
+pub use estimate::{Estimate, GaitMode, QualityFlags, SupportState};

@@ -1,0 +1,512 @@
+//! Observer configuration (serde, TOML).
+//!
+//! Every struct is `#[serde(deny_unknown_fields, default)]`, so a partial layer (for example a
+//! robot file that only sets `fsr.gains`) deserializes on top of the defaults and a misspelt
+//! key is an error. Units are part of the key names.
+//!
+//! The defaults are the project's estimator ("beyond the paper"): whole-body CoM from the
+//! kinematics, mass from the URDF, start-up tare, FSR saturation handling, automatic
+//! standing/walking filter choice and landing-spike suppression. [`ObserverConfig::paper`] is
+//! the literal Hawley & Suleiman (2016) variant: CoM = torso origin, M_c = 4.5 kg,
+//! Z_c = 0.315 m, no tare, no saturation or landing handling, one 4 Hz low-pass.
+
+use serde::{Deserialize, Serialize};
+
+/// Number of FSR cells (4 per foot).
+pub const FSR_CELLS: usize = 8;
+
+/// FSR cell order used everywhere in the observer (same as the LoLA `FSR` array):
+/// left FrontLeft, FrontRight, RearLeft, RearRight, then the right foot in the same order.
+pub const FSR_CELL_NAMES: [&str; FSR_CELLS] = [
+    "LFoot/FSR/FrontLeft",
+    "LFoot/FSR/FrontRight",
+    "LFoot/FSR/RearLeft",
+    "LFoot/FSR/RearRight",
+    "RFoot/FSR/FrontLeft",
+    "RFoot/FSR/FrontRight",
+    "RFoot/FSR/RearLeft",
+    "RFoot/FSR/RearRight",
+];
+
+/// Published FSR positions (x, y) in metres in each foot's ankle/sole frame (Aldebaran table,
+/// identical in the URDF), in [`FSR_CELL_NAMES`] order.
+pub const DEFAULT_FSR_POSITIONS_M: [[f64; 2]; FSR_CELLS] = [
+    [0.07025, 0.0299],
+    [0.07025, -0.0231],
+    [-0.03025, 0.0299],
+    [-0.02965, -0.0191],
+    [0.07025, 0.0231],
+    [0.07025, -0.0299],
+    [-0.03025, 0.0191],
+    [-0.02965, -0.0299],
+];
+
+/// Which estimator turns the ZMP difference into a force.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorKind {
+    /// The paper's first-order low-pass on the ZMP difference (eq. 8), cutoff per gait mode.
+    #[default]
+    LowPass,
+    /// A per-axis Kalman filter on the LIPM with a force state.
+    Kalman,
+}
+
+/// Where the CoM (x_c) comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ComSource {
+    /// Whole-body CoM from the kinematic model and the measured joint angles.
+    #[default]
+    WholeBody,
+    /// The torso-frame origin (the paper's assumption).
+    Torso,
+}
+
+/// Where the mass M_c comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MassSource {
+    /// Sum of the URDF link masses.
+    #[default]
+    Urdf,
+    /// `model.mass_kg`.
+    Value,
+}
+
+/// Where the LIPM height Z_c (CoM above the sole plane) comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum HeightSource {
+    /// Height from the kinematics, every step.
+    #[default]
+    Kinematics,
+    /// A fixed value from the config.
+    Value,
+}
+
+/// Height at which the external force is assumed to act (the lever arm of eq. 8).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ForceHeightSource {
+    /// Torso-frame origin height above the sole plane (the "waist"), from the kinematics.
+    #[default]
+    Torso,
+    /// The CoM height Z_c (the paper's eq. 8: force applied at the CoM).
+    Com,
+    /// `model.force_height_m`.
+    Value,
+}
+
+/// What to do with an FSR cell at its range limit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SaturationHandling {
+    /// Use the clipped value as it is (only flag it).
+    None,
+    /// Flag it and hold the force estimate (freeze the filter input) while any loaded foot has
+    /// a saturated cell.
+    #[default]
+    Hold,
+}
+
+/// Gait-mode selection for the low-pass cutoff.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GaitModeSetting {
+    /// Switch between standing and walking from support-foot switches within a window.
+    #[default]
+    Auto,
+    /// Always the standing cutoff.
+    Standing,
+    /// Always the walking cutoff.
+    Walking,
+}
+
+/// Complete observer configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObserverConfig {
+    /// Estimator choice.
+    pub estimator: EstimatorKind,
+    /// Gravity, m/s².
+    pub gravity_m_s2: f64,
+    /// Output deadband: |F| below this is reported as 0, N.
+    pub deadband_n: f64,
+    /// Sample period assumed when consecutive sample times are unusable, s.
+    pub nominal_period_s: f64,
+    /// Model of the robot (CoM, mass, heights).
+    pub model: ModelConfig,
+    /// Support-foot detection.
+    pub support: SupportConfig,
+    /// Inertial unit conventions.
+    pub imu: ImuConfig,
+    /// Foot sensors.
+    pub fsr: FsrConfig,
+    /// Start-up tare.
+    pub tare: TareConfig,
+    /// Filter cutoffs and gait mode.
+    pub gait: GaitConfig,
+    /// Landing-spike suppression.
+    pub landing: LandingConfig,
+    /// Kalman estimator tuning (used when `estimator = "kalman"`).
+    pub kalman: KalmanConfig,
+}
+
+impl Default for ObserverConfig {
+    fn default() -> Self {
+        Self {
+            estimator: EstimatorKind::LowPass,
+            gravity_m_s2: 9.81,
+            deadband_n: 0.5,
+            nominal_period_s: 1.0 / 60.0,
+            model: ModelConfig::default(),
+            support: SupportConfig::default(),
+            imu: ImuConfig::default(),
+            fsr: FsrConfig::default(),
+            tare: TareConfig::default(),
+            gait: GaitConfig::default(),
+            landing: LandingConfig::default(),
+            kalman: KalmanConfig::default(),
+        }
+    }
+}
+
+impl ObserverConfig {
+    /// The literal paper variant (Hawley & Suleiman 2016): CoM = torso origin, M_c = 4.5 kg,
+    /// Z_c = 0.315 m used both as CoM height and as lever arm, no tare, no saturation or
+    /// landing handling, one 4 Hz low-pass (no gait switching). IMU signs stay as configured.
+    pub fn paper() -> Self {
+        let mut c = Self::default();
+        c.model.com_source = ComSource::Torso;
+        c.model.mass_source = MassSource::Value;
+        c.model.mass_kg = 4.5;
+        c.model.com_height_source = HeightSource::Value;
+        c.model.z_c_m = 0.315;
+        c.model.force_height_source = ForceHeightSource::Com;
+        c.tare.enabled = false;
+        c.fsr.saturation_handling = SaturationHandling::None;
+        c.gait.mode = GaitModeSetting::Standing;
+        c.landing.enabled = false;
+        c
+    }
+
+    /// Check value ranges; returns a description of the first problem.
+    pub fn validate(&self) -> Result<(), String> {
+        fn pos(name: &str, v: f64) -> Result<(), String> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be a positive number, got {v}"))
+            }
+        }
+        fn nonneg(name: &str, v: f64) -> Result<(), String> {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be a non-negative number, got {v}"))
+            }
+        }
+        pos("gravity_m_s2", self.gravity_m_s2)?;
+        nonneg("deadband_n", self.deadband_n)?;
+        pos("nominal_period_s", self.nominal_period_s)?;
+        pos("model.mass_kg", self.model.mass_kg)?;
+        pos("model.z_c_m", self.model.z_c_m)?;
+        pos("model.force_height_m", self.model.force_height_m)?;
+        nonneg("support.threshold_n", self.support.threshold_n)?;
+        nonneg(
+            "support.contact_threshold_n",
+            self.support.contact_threshold_n,
+        )?;
+        for (i, s) in self
+            .imu
+            .accelerometer_sign
+            .iter()
+            .chain(self.imu.gyroscope_sign.iter())
+            .enumerate()
+        {
+            if *s != 1.0 && *s != -1.0 {
+                return Err(format!(
+                    "imu sign entries must be 1.0 or -1.0, entry {i} is {s}"
+                ));
+            }
+        }
+        for (i, p) in self.fsr.positions_m.iter().enumerate() {
+            if !p.iter().all(|v| v.is_finite()) {
+                return Err(format!("fsr.positions_m[{i}] must be finite"));
+            }
+        }
+        for (i, g) in self.fsr.gains.iter().enumerate() {
+            pos(&format!("fsr.gains[{i}]"), *g)?;
+        }
+        pos("fsr.saturation_kg", self.fsr.saturation_kg)?;
+        nonneg("fsr.saturation_margin_kg", self.fsr.saturation_margin_kg)?;
+        pos("tare.duration_s", self.tare.duration_s)?;
+        nonneg("tare.max_offset_n", self.tare.max_offset_n)?;
+        pos("tare.still_gyro_rad_s", self.tare.still_gyro_rad_s)?;
+        pos("gait.standing_cutoff_hz", self.gait.standing_cutoff_hz)?;
+        pos("gait.walking_cutoff_hz", self.gait.walking_cutoff_hz)?;
+        pos("gait.window_s", self.gait.window_s)?;
+        if self.gait.switches_to_walk == 0 {
+            return Err("gait.switches_to_walk must be at least 1".into());
+        }
+        nonneg("landing.hold_s", self.landing.hold_s)?;
+        nonneg(
+            "landing.rate_threshold_n_s",
+            self.landing.rate_threshold_n_s,
+        )?;
+        pos(
+            "kalman.force_process_noise_n_sqrt_s",
+            self.kalman.force_process_noise_n_sqrt_s,
+        )?;
+        pos("kalman.zmp_noise_m", self.kalman.zmp_noise_m)?;
+        Ok(())
+    }
+}
+
+/// Model quantities: CoM, mass, CoM height, force lever arm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// `"whole_body"` (kinematics) or `"torso"` (paper).
+    pub com_source: ComSource,
+    /// `"urdf"` or `"value"` (then `mass_kg`).
+    pub mass_source: MassSource,
+    /// Mass used when `mass_source = "value"`, kg.
+    pub mass_kg: f64,
+    /// `"kinematics"` or `"value"` (then `z_c_m`).
+    pub com_height_source: HeightSource,
+    /// CoM height above the sole used when `com_height_source = "value"`, m.
+    pub z_c_m: f64,
+    /// `"torso"`, `"com"` or `"value"` (then `force_height_m`).
+    pub force_height_source: ForceHeightSource,
+    /// Force application height above the sole when `force_height_source = "value"`, m.
+    pub force_height_m: f64,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            com_source: ComSource::WholeBody,
+            mass_source: MassSource::Urdf,
+            mass_kg: 4.5,
+            com_height_source: HeightSource::Kinematics,
+            z_c_m: 0.315,
+            force_height_source: ForceHeightSource::Torso,
+            force_height_m: 0.315,
+        }
+    }
+}
+
+/// Support-foot Schmitt trigger on (right − left) total foot force.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupportConfig {
+    /// Hysteresis half-band: right support when (R − L) > +threshold, left when < −threshold, N.
+    pub threshold_n: f64,
+    /// A foot whose total force is below this does not contribute to the CoP, N.
+    pub contact_threshold_n: f64,
+}
+
+impl Default for SupportConfig {
+    fn default() -> Self {
+        Self {
+            threshold_n: 2.0,
+            contact_threshold_n: 1.0,
+        }
+    }
+}
+
+/// Inertial unit sign conventions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuConfig {
+    /// Per-axis factor turning the raw accelerometer into the specific force in torso axes
+    /// (x forward, y left, z up). NAO V5 (DCM): `[-1, 1, -1]` (the default); NAO V6: `[-1, -1, -1]`.
+    pub accelerometer_sign: [f64; 3],
+    /// Per-axis factor for the gyroscope. NAO V5: `[1, 1, -1]` (the default); V6: `[1, 1, 1]`.
+    pub gyroscope_sign: [f64; 3],
+}
+
+impl Default for ImuConfig {
+    fn default() -> Self {
+        Self {
+            accelerometer_sign: [-1.0, 1.0, -1.0],
+            gyroscope_sign: [1.0, 1.0, -1.0],
+        }
+    }
+}
+
+/// Foot sensor geometry, gains and saturation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FsrConfig {
+    /// Cell positions (x, y) in the foot's sole frame, m, in [`FSR_CELL_NAMES`] order.
+    pub positions_m: [[f64; 2]; FSR_CELLS],
+    /// Per-cell gain applied to the reading (robot-specific calibration; default 1).
+    pub gains: [f64; FSR_CELLS],
+    /// Range limit of one cell (25 N ≈ 2.55 kg), kg.
+    pub saturation_kg: f64,
+    /// A raw reading within this margin of `saturation_kg` counts as saturated, kg.
+    pub saturation_margin_kg: f64,
+    /// `"hold"` (flag and keep it from biasing the estimate) or `"none"` (flag only).
+    pub saturation_handling: SaturationHandling,
+}
+
+impl Default for FsrConfig {
+    fn default() -> Self {
+        Self {
+            positions_m: DEFAULT_FSR_POSITIONS_M,
+            gains: [1.0; FSR_CELLS],
+            saturation_kg: 25.0 / 9.80665,
+            saturation_margin_kg: 0.01,
+            saturation_handling: SaturationHandling::Hold,
+        }
+    }
+}
+
+/// Start-up tare: learn the force offset while the robot is still and remove it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TareConfig {
+    /// On/off.
+    pub enabled: bool,
+    /// Length of still data averaged, s.
+    pub duration_s: f64,
+    /// Largest offset the tare may remove per axis (sensor bias, not a real push), N.
+    pub max_offset_n: f64,
+    /// The robot counts as still while |gyro| stays below this, rad/s.
+    pub still_gyro_rad_s: f64,
+}
+
+impl Default for TareConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            duration_s: 0.5,
+            max_offset_n: 1.0,
+            still_gyro_rad_s: 0.05,
+        }
+    }
+}
+
+/// Filter cutoffs and the automatic standing/walking mode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GaitConfig {
+    /// `"auto"`, `"standing"` or `"walking"`.
+    pub mode: GaitModeSetting,
+    /// Low-pass cutoff while standing, Hz.
+    pub standing_cutoff_hz: f64,
+    /// Low-pass cutoff while walking, Hz.
+    pub walking_cutoff_hz: f64,
+    /// Window in which support-foot switches are counted, s.
+    pub window_s: f64,
+    /// Switches within the window that mean "walking".
+    pub switches_to_walk: u32,
+}
+
+impl Default for GaitConfig {
+    fn default() -> Self {
+        Self {
+            mode: GaitModeSetting::Auto,
+            standing_cutoff_hz: 4.0,
+            walking_cutoff_hz: 0.6,
+            window_s: 2.0,
+            switches_to_walk: 2,
+        }
+    }
+}
+
+/// Landing-spike suppression.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LandingConfig {
+    /// On/off.
+    pub enabled: bool,
+    /// After a landing is detected the filter input is held this long, s.
+    pub hold_s: f64,
+    /// A foot "lands" when its total force rises faster than this from below the contact
+    /// threshold, N/s.
+    pub rate_threshold_n_s: f64,
+}
+
+impl Default for LandingConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            hold_s: 0.05,
+            rate_threshold_n_s: 300.0,
+        }
+    }
+}
+
+/// Kalman estimator tuning.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KalmanConfig {
+    /// Random-walk intensity of the force state, N/√s.
+    pub force_process_noise_n_sqrt_s: f64,
+    /// Standard deviation of the measured-ZMP noise, m.
+    pub zmp_noise_m: f64,
+}
+
+impl Default for KalmanConfig {
+    fn default() -> Self {
+        Self {
+            force_process_noise_n_sqrt_s: 10.0,
+            zmp_noise_m: 0.002,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_paper_differs() {
+        ObserverConfig::default().validate().unwrap();
+        ObserverConfig::paper().validate().unwrap();
+        assert_ne!(ObserverConfig::default(), ObserverConfig::paper());
+        assert_eq!(ObserverConfig::paper().model.com_source, ComSource::Torso);
+    }
+
+    #[test]
+    fn partial_layer_deserializes_on_defaults() {
+        let c: ObserverConfig = toml::from_str(
+            "estimator = \"kalman\"\n[fsr]\ngains = [1,1,1,1,1,1,1,1.1]\n[gait]\nwalking_cutoff_hz = 0.8\n",
+        )
+        .unwrap();
+        assert_eq!(c.estimator, EstimatorKind::Kalman);
+        assert_eq!(c.fsr.gains[7], 1.1);
+        assert_eq!(c.gait.walking_cutoff_hz, 0.8);
+        assert_eq!(c.gait.standing_cutoff_hz, 4.0);
+        assert_eq!(c.fsr.positions_m, DEFAULT_FSR_POSITIONS_M);
+    }
+
+    #[test]
+    fn unknown_key_is_rejected() {
+        let e = toml::from_str::<ObserverConfig>("[gait]\ncutoff = 3.0\n").unwrap_err();
+        assert!(e.to_string().contains("cutoff"), "{e}");
+        assert!(toml::from_str::<ObserverConfig>("estimator = \"magic\"\n").is_err());
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let c = ObserverConfig::paper();
+        let s = toml::to_string(&c).unwrap();
+        let back: ObserverConfig = toml::from_str(&s).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn validate_rejects_bad_values() {
+        let mut c = ObserverConfig::default();
+        c.gait.standing_cutoff_hz = 0.0;
+        assert!(c.validate().is_err());
+        let mut c = ObserverConfig::default();
+        c.imu.accelerometer_sign[1] = 0.5;
+        assert!(c.validate().is_err());
+    }
+}

@@ -1,0 +1,1 @@
+//! Synthetic LIPM scenario generator (owned by the observer-tooling work).

@@ -1,0 +1,1 @@
+//! Scoring of estimates against truth (owned by the observer-tooling work).
