@@ -104,9 +104,11 @@ pub enum ForceHeightSource {
 pub enum SaturationHandling {
     /// Use the clipped value as it is (only flag it).
     None,
-    /// Flag it and hold the force estimate (freeze the filter input) while any loaded foot has
-    /// a saturated cell.
+    /// Restore the load the clipped cells cannot report from the vertical force balance
+    /// (total = M·(g + z̈)·tare scale), shared equally among the saturated cells; flag it.
     #[default]
+    Reconstruct,
+    /// Flag it and hold the filter input while any cell is saturated.
     Hold,
 }
 
@@ -247,6 +249,7 @@ impl ObserverConfig {
         pos("gait.standing_cutoff_hz", self.gait.standing_cutoff_hz)?;
         pos("gait.walking_cutoff_hz", self.gait.walking_cutoff_hz)?;
         pos("gait.window_s", self.gait.window_s)?;
+        nonneg("gait.transition_s", self.gait.transition_s)?;
         if self.gait.switches_to_walk == 0 {
             return Err("gait.switches_to_walk must be at least 1".into());
         }
@@ -349,7 +352,7 @@ pub struct FsrConfig {
     pub saturation_kg: f64,
     /// A raw reading within this margin of `saturation_kg` counts as saturated, kg.
     pub saturation_margin_kg: f64,
-    /// `"hold"` (flag and keep it from biasing the estimate) or `"none"` (flag only).
+    /// `"reconstruct"` (default), `"hold"` or `"none"` (flag only).
     pub saturation_handling: SaturationHandling,
 }
 
@@ -360,7 +363,7 @@ impl Default for FsrConfig {
             gains: [1.0; FSR_CELLS],
             saturation_kg: 25.0 / 9.80665,
             saturation_margin_kg: 0.01,
-            saturation_handling: SaturationHandling::Hold,
+            saturation_handling: SaturationHandling::Reconstruct,
         }
     }
 }
@@ -402,8 +405,12 @@ pub struct GaitConfig {
     pub walking_cutoff_hz: f64,
     /// Window in which support-foot switches are counted, s.
     pub window_s: f64,
-    /// Switches within the window that mean "walking".
+    /// Switches within the window that mean "walking" (back to standing after a window
+    /// without switches).
     pub switches_to_walk: u32,
+    /// Time the cutoff takes to move (geometrically) from one mode's value to the other's, s;
+    /// 0 switches at once. The filter state is kept, so the hand-over makes no jump.
+    pub transition_s: f64,
 }
 
 impl Default for GaitConfig {
@@ -414,6 +421,7 @@ impl Default for GaitConfig {
             walking_cutoff_hz: 0.6,
             window_s: 2.0,
             switches_to_walk: 2,
+            transition_s: 0.5,
         }
     }
 }

@@ -4,8 +4,12 @@
 
 pub mod config;
 pub mod estimate;
+pub mod keys;
+pub mod observer;
+pub mod pipeline;
 pub mod scenario;
 pub mod score;
 
 pub use config::ObserverConfig;
 pub use estimate::{Estimate, GaitMode, QualityFlags, SupportState};
+pub use observer::{Observer, ObserverError, Sample};

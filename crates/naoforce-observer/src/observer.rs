@@ -1,0 +1,604 @@
+//! The observer: one `step` per sensor tick, state in a struct, no I/O, no clock, no allocation.
+//!
+//! Pipeline per step (see docs/observer.md for the maths):
+//! 1. FSR cells: kg → N, per-cell gain; saturated cells detected (and, with
+//!    `saturation_handling = "reconstruct"`, their missing load restored from the vertical
+//!    force balance).
+//! 2. Per-foot CoP in each sole frame (eq. 6); support state and Schmitt-trigger support foot.
+//! 3. Kinematics: soles and CoM in the torso frame, rotated into the yaw-free ground frame with
+//!    AngleX/AngleY; double-support CoP (eq. 7) in that frame = measured ZMP.
+//! 4. IMU: specific force → ground frame, gravity removed; model ZMP (eq. 3).
+//! 5. Difference measured − model, start-up tare, hold on landing/saturation, filter (low-pass
+//!    with gait-dependent cutoff, or Kalman), force (eq. 8 with the force's true lever arm),
+//!    deadband.
+
+use naoforce_kinematics::{JointAngles, Point, RobotModel};
+
+use crate::config::{
+    ComSource, EstimatorKind, FSR_CELLS, ForceHeightSource, GaitModeSetting, HeightSource,
+    MassSource, ObserverConfig, SaturationHandling,
+};
+use crate::estimate::{Estimate, GaitMode, QualityFlags, SupportFoot, SupportState};
+use crate::pipeline::{
+    LowPass, ScalarKalman, SchmittTrigger, combine_cop, deadband, foot_cop,
+    force_from_zmp_difference, imu_acceleration, mat_vec, model_zmp, torso_tilt,
+};
+
+/// Kilograms (NAOqi FSR unit) to newtons: the standard gravity NAOqi uses.
+pub const FSR_KG_TO_N: f64 = 9.81;
+
+/// One sensor tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Time, s (robot time when known).
+    pub time_s: f64,
+    /// The 8 FSR cells, kg, in [`crate::config::FSR_CELL_NAMES`] order.
+    pub fsr_kg: [f64; FSR_CELLS],
+    /// Raw accelerometer (NAOqi signs), m/s².
+    pub accelerometer: [f64; 3],
+    /// Raw gyroscope, rad/s.
+    pub gyroscope: [f64; 3],
+    /// AngleX (roll), AngleY (pitch), AngleZ (yaw, unused), rad.
+    pub angle_rad: [f64; 3],
+    /// Measured joint positions in the model's order.
+    pub joints: JointAngles,
+}
+
+/// Observer construction errors.
+#[derive(Debug, thiserror::Error)]
+pub enum ObserverError {
+    /// A config value is out of range.
+    #[error("invalid observer config: {0}")]
+    InvalidConfig(String),
+    /// The model is not usable (e.g. zero mass).
+    #[error("invalid robot model `{model}`: {reason}")]
+    InvalidModel {
+        /// Model source name.
+        model: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Most support-foot switches remembered by the gait detector (ring buffer).
+const SWITCH_HISTORY: usize = 32;
+
+/// Support-switch counter over a time window (fixed-size ring buffer, no allocation).
+#[derive(Debug, Clone, Copy)]
+struct GaitDetector {
+    times: [f64; SWITCH_HISTORY],
+    next: usize,
+    count: usize,
+    walking: bool,
+}
+
+impl GaitDetector {
+    fn new() -> Self {
+        Self {
+            times: [f64::NEG_INFINITY; SWITCH_HISTORY],
+            next: 0,
+            count: 0,
+            walking: false,
+        }
+    }
+
+    fn update(&mut self, now_s: f64, switched: bool, window_s: f64, to_walk: u32) -> bool {
+        if switched {
+            if let Some(slot) = self.times.get_mut(self.next) {
+                *slot = now_s;
+            }
+            self.next = (self.next + 1) % SWITCH_HISTORY;
+            self.count = (self.count + 1).min(SWITCH_HISTORY);
+        }
+        let recent = self
+            .times
+            .iter()
+            .filter(|&&t| now_s - t <= window_s && t <= now_s)
+            .count();
+        if recent >= to_walk as usize {
+            self.walking = true;
+        } else if recent == 0 {
+            self.walking = false;
+        }
+        self.walking
+    }
+}
+
+/// Start-up tare accumulator.
+#[derive(Debug, Clone, Copy, Default)]
+struct Tare {
+    done: bool,
+    still_time_s: f64,
+    sum: [f64; 2],
+    sum_load_ratio: f64,
+    n: u32,
+    offset_m: [f64; 2],
+    load_scale: f64,
+    clamped: bool,
+}
+
+/// The external-force observer.
+#[derive(Debug, Clone)]
+pub struct Observer {
+    config: ObserverConfig,
+    model: RobotModel,
+    mass_kg: f64,
+    schmitt: SchmittTrigger,
+    gait: GaitDetector,
+    tare: Tare,
+    low_pass: [LowPass; 2],
+    kalman: [ScalarKalman; 2],
+    last_time_s: Option<f64>,
+    last_input_m: [f64; 2],
+    have_input: bool,
+    prev_total_n: [f64; 2],
+    hold_until_s: f64,
+    log_cutoff: f64,
+    started: bool,
+    last: Estimate,
+}
+
+impl Observer {
+    /// A new observer for `model` with `config`.
+    pub fn new(config: &ObserverConfig, model: RobotModel) -> Result<Self, ObserverError> {
+        config.validate().map_err(ObserverError::InvalidConfig)?;
+        let mass_kg = match config.model.mass_source {
+            MassSource::Urdf => model.total_mass_kg(),
+            MassSource::Value => config.model.mass_kg,
+        };
+        if !(mass_kg.is_finite() && mass_kg > 0.0) {
+            return Err(ObserverError::InvalidModel {
+                model: model.source_name().to_owned(),
+                reason: format!("total mass {mass_kg} kg is not positive"),
+            });
+        }
+        let log_cutoff = initial_cutoff(config).ln();
+        Ok(Self {
+            config: config.clone(),
+            model,
+            mass_kg,
+            schmitt: SchmittTrigger::new(config.support.threshold_n),
+            gait: GaitDetector::new(),
+            tare: Tare {
+                load_scale: 1.0,
+                ..Tare::default()
+            },
+            low_pass: [LowPass::default(); 2],
+            kalman: [ScalarKalman::default(); 2],
+            last_time_s: None,
+            last_input_m: [0.0; 2],
+            have_input: false,
+            prev_total_n: [0.0; 2],
+            hold_until_s: f64::NEG_INFINITY,
+            log_cutoff,
+            started: false,
+            last: Estimate::default(),
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &ObserverConfig {
+        &self.config
+    }
+
+    /// The robot model.
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+
+    /// Mass used in eq. 8, kg.
+    pub fn mass_kg(&self) -> f64 {
+        self.mass_kg
+    }
+
+    /// Whether the start-up tare has finished (always true when disabled).
+    pub fn tare_done(&self) -> bool {
+        !self.config.tare.enabled || self.tare.done
+    }
+
+    /// Forget all filter state and re-run the tare.
+    pub fn reset(&mut self) {
+        self.schmitt = SchmittTrigger::new(self.config.support.threshold_n);
+        self.gait = GaitDetector::new();
+        self.tare = Tare {
+            load_scale: 1.0,
+            ..Tare::default()
+        };
+        self.low_pass = [LowPass::default(); 2];
+        self.kalman = [ScalarKalman::default(); 2];
+        self.last_time_s = None;
+        self.last_input_m = [0.0; 2];
+        self.have_input = false;
+        self.prev_total_n = [0.0; 2];
+        self.hold_until_s = f64::NEG_INFINITY;
+        self.log_cutoff = initial_cutoff(&self.config).ln();
+        self.started = false;
+        self.last = Estimate::default();
+    }
+
+    /// Process one tick.
+    pub fn step(&mut self, sample: &Sample) -> Estimate {
+        let cfg = &self.config;
+        let g = cfg.gravity_m_s2;
+        let mut flags = QualityFlags::default();
+
+        // Sample period from the time stamps (robust to duplicates, gaps and clock jumps).
+        let dt = match self.last_time_s {
+            Some(t0) if (sample.time_s - t0) > 1e-5 && (sample.time_s - t0) < 0.5 => {
+                sample.time_s - t0
+            }
+            _ => cfg.nominal_period_s,
+        };
+        if sample.time_s.is_finite() {
+            self.last_time_s = Some(sample.time_s);
+        }
+
+        let finite = sample.fsr_kg.iter().all(|v| v.is_finite())
+            && sample.accelerometer.iter().all(|v| v.is_finite())
+            && sample.angle_rad[..2].iter().all(|v| v.is_finite())
+            && sample.time_s.is_finite();
+        if !finite {
+            return self.held(sample.time_s, QualityFlags::INVALID_INPUT);
+        }
+
+        // IMU path.
+        let tilt = torso_tilt(sample.angle_rad[0], sample.angle_rad[1]);
+        let acc = imu_acceleration(sample.accelerometer, cfg.imu.accelerometer_sign, &tilt, g);
+
+        // FSR cells in N with gains; saturation.
+        let mut cell_n = [0.0; FSR_CELLS];
+        let mut saturated = [false; FSR_CELLS];
+        let sat_kg = cfg.fsr.saturation_kg - cfg.fsr.saturation_margin_kg;
+        for i in 0..FSR_CELLS {
+            let kg = sample.fsr_kg[i];
+            saturated[i] = kg >= sat_kg;
+            cell_n[i] = kg.max(0.0) * FSR_KG_TO_N * cfg.fsr.gains[i];
+        }
+        let any_saturated = saturated.iter().any(|&s| s);
+        if any_saturated {
+            flags.set(QualityFlags::FSR_SATURATED);
+            if cfg.fsr.saturation_handling == SaturationHandling::Reconstruct {
+                // The cells must carry the weight plus the vertical inertial force; what the
+                // clipped cells cannot report is shared among them.
+                let expected = self.mass_kg * (g + acc[2]) * self.tare.load_scale;
+                let measured: f64 = cell_n.iter().sum();
+                let n_sat = saturated.iter().filter(|&&s| s).count() as f64;
+                let missing = expected - measured;
+                if missing > 0.0 && n_sat > 0.0 {
+                    for i in 0..FSR_CELLS {
+                        if saturated[i] {
+                            cell_n[i] += missing / n_sat;
+                        }
+                    }
+                }
+            }
+        }
+
+        // Per-foot CoP (eq. 6) in the sole frames.
+        let positions = &cfg.fsr.positions_m;
+        let left_cells = [cell_n[0], cell_n[1], cell_n[2], cell_n[3]];
+        let right_cells = [cell_n[4], cell_n[5], cell_n[6], cell_n[7]];
+        let left_pos = [positions[0], positions[1], positions[2], positions[3]];
+        let right_pos = [positions[4], positions[5], positions[6], positions[7]];
+        let contact = cfg.support.contact_threshold_n;
+        let (left_total, left_cop) = foot_cop(&left_cells, &left_pos, contact);
+        let (right_total, right_cop) = foot_cop(&right_cells, &right_pos, contact);
+
+        let support = match (left_cop.is_some(), right_cop.is_some()) {
+            (true, true) => SupportState::Double,
+            (true, false) => SupportState::Left,
+            (false, true) => SupportState::Right,
+            (false, false) => SupportState::None,
+        };
+        let was_right = self.schmitt.is_right();
+        if !self.started {
+            self.schmitt.set_right(right_total > left_total);
+        }
+        let is_right = self.schmitt.update(right_total - left_total);
+        let switched = self.started && is_right != was_right;
+        let support_foot = if is_right {
+            SupportFoot::Right
+        } else {
+            SupportFoot::Left
+        };
+
+        // Landing: a foot that had no contact now carries load, or its load jumps.
+        let mut landing = false;
+        let totals = [left_total, right_total];
+        if self.started {
+            for (now, before) in totals.iter().zip(self.prev_total_n.iter()) {
+                let rate = (now - before) / dt;
+                if (*before <= contact && *now > contact) || rate > cfg.landing.rate_threshold_n_s {
+                    landing = true;
+                }
+            }
+        }
+        self.prev_total_n = totals;
+        if landing {
+            flags.set(QualityFlags::LANDING);
+            if cfg.landing.enabled {
+                self.hold_until_s = sample.time_s + cfg.landing.hold_s;
+            }
+        }
+
+        // Kinematics: everything in the torso frame, then rotated into the ground frame.
+        let kin = self.model.solve(&sample.joints);
+        let l_sole = kin.left_sole_in_torso.translation_m();
+        let r_sole = kin.right_sole_in_torso.translation_m();
+        let l_sole_g = mat_vec(&tilt, [l_sole.x, l_sole.y, l_sole.z]);
+        let r_sole_g = mat_vec(&tilt, [r_sole.x, r_sole.y, r_sole.z]);
+        let to_ground_l = |c: [f64; 2]| {
+            let p = kin
+                .left_sole_in_torso
+                .transform_point(&Point::new(c[0], c[1], 0.0))
+                .coords_m();
+            mat_vec(&tilt, [p.x, p.y, p.z])
+        };
+        let to_ground_r = |c: [f64; 2]| {
+            let p = kin
+                .right_sole_in_torso
+                .transform_point(&Point::new(c[0], c[1], 0.0))
+                .coords_m();
+            mat_vec(&tilt, [p.x, p.y, p.z])
+        };
+        let left_cop_g = left_cop.map(to_ground_l);
+        let right_cop_g = right_cop.map(to_ground_r);
+
+        // Ground plane height (torso frame rotated, torso origin = 0): load-weighted sole height.
+        let ground_z = match (left_cop_g, right_cop_g) {
+            (Some(_), Some(_)) => {
+                (left_total * l_sole_g[2] + right_total * r_sole_g[2]) / (left_total + right_total)
+            }
+            (Some(_), None) => l_sole_g[2],
+            (None, Some(_)) => r_sole_g[2],
+            (None, None) => {
+                if is_right {
+                    r_sole_g[2]
+                } else {
+                    l_sole_g[2]
+                }
+            }
+        };
+        // Ground-frame origin: midway between the soles, on the ground plane.
+        let origin = [
+            0.5 * (l_sole_g[0] + r_sole_g[0]),
+            0.5 * (l_sole_g[1] + r_sole_g[1]),
+        ];
+
+        let zmp_measured = combine_cop(
+            (left_total, left_cop_g.map(|p| [p[0], p[1]])),
+            (right_total, right_cop_g.map(|p| [p[0], p[1]])),
+        );
+
+        // CoM.
+        let com_t = match cfg.model.com_source {
+            ComSource::WholeBody => {
+                let c = kin.com_in_torso.coords_m();
+                [c.x, c.y, c.z]
+            }
+            ComSource::Torso => [0.0, 0.0, 0.0],
+        };
+        let com_g = mat_vec(&tilt, com_t);
+        let z_c = match cfg.model.com_height_source {
+            HeightSource::Kinematics => com_g[2] - ground_z,
+            HeightSource::Value => cfg.model.z_c_m,
+        };
+        let lever = match cfg.model.force_height_source {
+            ForceHeightSource::Torso => -ground_z,
+            ForceHeightSource::Com => z_c,
+            ForceHeightSource::Value => cfg.model.force_height_m,
+        };
+        let model_x = model_zmp(com_g[0], z_c, acc[0], g);
+        let model_y = model_zmp(com_g[1], z_c, acc[1], g);
+
+        let kin_ok = z_c.is_finite() && z_c > 0.01 && lever.is_finite() && lever > 0.01;
+        if !kin_ok {
+            return self.held(sample.time_s, QualityFlags::INVALID_INPUT);
+        }
+
+        // Measured − model ZMP, tare, hold.
+        let mut diff = [0.0; 2];
+        let mut hold = false;
+        match zmp_measured {
+            Some(p) => {
+                diff = [p[0] - model_x, p[1] - model_y];
+            }
+            None => {
+                flags.set(QualityFlags::NO_CONTACT);
+                hold = true;
+            }
+        }
+        if cfg.landing.enabled && sample.time_s < self.hold_until_s {
+            hold = true;
+        }
+        if any_saturated && cfg.fsr.saturation_handling == SaturationHandling::Hold {
+            hold = true;
+        }
+
+        // Start-up tare while still.
+        if cfg.tare.enabled && !self.tare.done {
+            flags.set(QualityFlags::TARE_PENDING);
+            let gyro_norm = sample.gyroscope.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let still = gyro_norm.is_finite()
+                && gyro_norm < cfg.tare.still_gyro_rad_s
+                && zmp_measured.is_some()
+                && !hold;
+            if still {
+                self.tare.still_time_s += dt;
+                self.tare.sum[0] += diff[0];
+                self.tare.sum[1] += diff[1];
+                let expected = self.mass_kg * (g + acc[2]);
+                if expected > 0.0 {
+                    self.tare.sum_load_ratio += (left_total + right_total) / expected;
+                }
+                self.tare.n += 1;
+                if self.tare.still_time_s >= cfg.tare.duration_s && self.tare.n > 0 {
+                    let n = f64::from(self.tare.n);
+                    let max_m = cfg.tare.max_offset_n * lever / (self.mass_kg * g);
+                    let mut offset = [self.tare.sum[0] / n, self.tare.sum[1] / n];
+                    for o in &mut offset {
+                        if o.abs() > max_m {
+                            self.tare.clamped = true;
+                            *o = o.signum() * max_m;
+                        }
+                    }
+                    self.tare.offset_m = offset;
+                    let ratio = self.tare.sum_load_ratio / n;
+                    if ratio.is_finite() && ratio > 0.5 && ratio < 1.5 {
+                        self.tare.load_scale = ratio;
+                    }
+                    self.tare.done = true;
+                    // Move the filter states with the offset: no re-convergence transient.
+                    for (axis, o) in offset.iter().enumerate() {
+                        if let Some(lp) = self.low_pass.get_mut(axis) {
+                            lp.shift(-o);
+                        }
+                        if let Some(k) = self.kalman.get_mut(axis) {
+                            k.shift(-o);
+                        }
+                        if let Some(l) = self.last_input_m.get_mut(axis) {
+                            *l -= o;
+                        }
+                    }
+                }
+            }
+        }
+        if self.tare.clamped {
+            flags.set(QualityFlags::TARE_CLAMPED);
+        }
+        if self.tare.done {
+            diff[0] -= self.tare.offset_m[0];
+            diff[1] -= self.tare.offset_m[1];
+        }
+
+        let input = if hold && self.have_input {
+            flags.set(QualityFlags::HELD);
+            self.last_input_m
+        } else {
+            diff
+        };
+        if !hold || !self.have_input {
+            self.last_input_m = diff;
+            self.have_input = true;
+        }
+
+        // Gait mode and cutoff (moved geometrically, so the hand-over makes no spike).
+        let walking_detected = self.gait.update(
+            sample.time_s,
+            switched,
+            cfg.gait.window_s,
+            cfg.gait.switches_to_walk,
+        );
+        let gait_mode = match cfg.gait.mode {
+            GaitModeSetting::Auto => {
+                if walking_detected {
+                    GaitMode::Walking
+                } else {
+                    GaitMode::Standing
+                }
+            }
+            GaitModeSetting::Standing => GaitMode::Standing,
+            GaitModeSetting::Walking => GaitMode::Walking,
+        };
+        let target = match gait_mode {
+            GaitMode::Standing => cfg.gait.standing_cutoff_hz,
+            GaitMode::Walking => cfg.gait.walking_cutoff_hz,
+        }
+        .ln();
+        if cfg.gait.transition_s > 0.0 {
+            let span = (cfg.gait.standing_cutoff_hz / cfg.gait.walking_cutoff_hz)
+                .ln()
+                .abs();
+            let max_step = span * dt / cfg.gait.transition_s;
+            self.log_cutoff += (target - self.log_cutoff).clamp(-max_step, max_step);
+        } else {
+            self.log_cutoff = target;
+        }
+        let cutoff = self.log_cutoff.exp();
+
+        let filtered = match cfg.estimator {
+            EstimatorKind::LowPass => [
+                self.low_pass[0].update(input[0], cutoff, dt),
+                self.low_pass[1].update(input[1], cutoff, dt),
+            ],
+            EstimatorKind::Kalman => {
+                // Random-walk force observed through the ZMP difference; see docs/observer.md.
+                let r = cfg.kalman.zmp_noise_m * cfg.kalman.zmp_noise_m;
+                let q_force = cfg.kalman.force_process_noise_n_sqrt_s
+                    * cfg.kalman.force_process_noise_n_sqrt_s
+                    * dt;
+                let s = lever / (self.mass_kg * g);
+                let q = q_force * s * s * (cutoff / cfg.gait.standing_cutoff_hz).powi(2);
+                [
+                    self.kalman[0].update(input[0], q, r),
+                    self.kalman[1].update(input[1], q, r),
+                ]
+            }
+        };
+
+        let force_raw = [
+            force_from_zmp_difference(self.mass_kg, g, filtered[0], lever),
+            force_from_zmp_difference(self.mass_kg, g, filtered[1], lever),
+        ];
+        self.started = true;
+
+        let zm = zmp_measured.unwrap_or([f64::NAN; 2]);
+        let est = Estimate {
+            time_s: sample.time_s,
+            force_x_n: deadband(force_raw[0], cfg.deadband_n),
+            force_y_n: deadband(force_raw[1], cfg.deadband_n),
+            force_raw_x_n: force_raw[0],
+            force_raw_y_n: force_raw[1],
+            support,
+            support_foot,
+            gait_mode,
+            cutoff_hz: if cfg.estimator == EstimatorKind::LowPass {
+                cutoff
+            } else {
+                0.0
+            },
+            left_total_n: left_total,
+            right_total_n: right_total,
+            left_cop_x_m: left_cop.map_or(f64::NAN, |c| c[0]),
+            left_cop_y_m: left_cop.map_or(f64::NAN, |c| c[1]),
+            right_cop_x_m: right_cop.map_or(f64::NAN, |c| c[0]),
+            right_cop_y_m: right_cop.map_or(f64::NAN, |c| c[1]),
+            zmp_measured_x_m: zm[0] - origin[0],
+            zmp_measured_y_m: zm[1] - origin[1],
+            com_x_m: com_g[0] - origin[0],
+            com_y_m: com_g[1] - origin[1],
+            com_z_m: z_c,
+            acc_x_m_s2: acc[0],
+            acc_y_m_s2: acc[1],
+            zmp_model_x_m: model_x - origin[0],
+            zmp_model_y_m: model_y - origin[1],
+            zmp_diff_x_m: input[0],
+            zmp_diff_y_m: input[1],
+            zmp_diff_filtered_x_m: filtered[0],
+            zmp_diff_filtered_y_m: filtered[1],
+            lever_m: lever,
+            mass_kg: self.mass_kg,
+            flags,
+        };
+        self.last = est;
+        est
+    }
+
+    /// The previous estimate at a new time with `flag` set (invalid input).
+    fn held(&mut self, time_s: f64, flag: u32) -> Estimate {
+        let mut e = self.last;
+        e.time_s = time_s;
+        e.flags = QualityFlags(flag | QualityFlags::HELD);
+        if self.config.tare.enabled && !self.tare.done {
+            e.flags.set(QualityFlags::TARE_PENDING);
+        }
+        e
+    }
+}
+
+fn initial_cutoff(config: &ObserverConfig) -> f64 {
+    match config.gait.mode {
+        GaitModeSetting::Walking => config.gait.walking_cutoff_hz,
+        _ => config.gait.standing_cutoff_hz,
+    }
+}

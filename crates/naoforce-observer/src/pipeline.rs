@@ -1,0 +1,382 @@
+//! The estimator's building blocks, each a small pure unit (Hawley & Suleiman 2016 numbering).
+//!
+//! Conventions: x forward, y left, z up; forces in N, lengths in m, times in s. Nothing here
+//! allocates or panics on non-finite input (non-finite values propagate or are rejected by the
+//! caller, see [`crate::observer`]).
+
+/// Per-foot centre of pressure (eq. 6): `p = Σ F_i·p_i / Σ F_i` over the foot's four cells.
+///
+/// `forces_n` are the calibrated cell forces, `positions_m` the cells' (x, y) in the foot's sole
+/// frame. Returns the total force and the CoP; the CoP is `None` when the total is not above
+/// `min_total_n` (no usable contact).
+pub fn foot_cop(
+    forces_n: &[f64; 4],
+    positions_m: &[[f64; 2]; 4],
+    min_total_n: f64,
+) -> (f64, Option<[f64; 2]>) {
+    let mut total = 0.0;
+    let mut mx = 0.0;
+    let mut my = 0.0;
+    for (f, p) in forces_n.iter().zip(positions_m) {
+        // A cell cannot pull: negative readings (offset drift) count as zero.
+        let f = f.max(0.0);
+        total += f;
+        mx += f * p[0];
+        my += f * p[1];
+    }
+    if total > min_total_n.max(f64::MIN_POSITIVE) {
+        (total, Some([mx / total, my / total]))
+    } else {
+        (total, None)
+    }
+}
+
+/// Double-support combination (eq. 7) of two foot CoPs already expressed in one common frame:
+/// the force-weighted mean. A foot without a CoP (no contact) is left out. `None` when neither
+/// foot has one.
+pub fn combine_cop(
+    left: (f64, Option<[f64; 2]>),
+    right: (f64, Option<[f64; 2]>),
+) -> Option<[f64; 2]> {
+    match (left, right) {
+        ((fl, Some(pl)), (fr, Some(pr))) => {
+            let t = fl + fr;
+            Some([(fl * pl[0] + fr * pr[0]) / t, (fl * pl[1] + fr * pr[1]) / t])
+        }
+        ((_, Some(pl)), (_, None)) => Some(pl),
+        ((_, None), (_, Some(pr))) => Some(pr),
+        _ => None,
+    }
+}
+
+/// Schmitt trigger on (right − left) total foot force: the support foot switches to the right
+/// when the difference exceeds `+threshold_n` and to the left below `−threshold_n`; in between it
+/// keeps its state (hysteresis).
+#[derive(Debug, Clone, Copy)]
+pub struct SchmittTrigger {
+    threshold_n: f64,
+    right: bool,
+}
+
+impl SchmittTrigger {
+    /// New trigger starting on the left foot.
+    pub fn new(threshold_n: f64) -> Self {
+        Self {
+            threshold_n: threshold_n.abs(),
+            right: false,
+        }
+    }
+
+    /// Feed (right − left) in N; returns true when the support foot is the right one.
+    pub fn update(&mut self, right_minus_left_n: f64) -> bool {
+        if right_minus_left_n > self.threshold_n {
+            self.right = true;
+        } else if right_minus_left_n < -self.threshold_n {
+            self.right = false;
+        }
+        self.right
+    }
+
+    /// Current state (true = right).
+    pub fn is_right(&self) -> bool {
+        self.right
+    }
+
+    /// Force the state (used at start-up from the first sample).
+    pub fn set_right(&mut self, right: bool) {
+        self.right = right;
+    }
+}
+
+/// Torso orientation (yaw ignored) from the IMU angles: `R = Ry(angle_y)·Rx(angle_x)`, mapping
+/// torso axes to the yaw-free ground frame. Row-major.
+pub fn torso_tilt(angle_x_rad: f64, angle_y_rad: f64) -> [[f64; 3]; 3] {
+    let (sr, cr) = angle_x_rad.sin_cos();
+    let (sp, cp) = angle_y_rad.sin_cos();
+    // Ry(p) * Rx(r)
+    [
+        [cp, sp * sr, sp * cr],
+        [0.0, cr, -sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+}
+
+/// `m · v` for a row-major 3×3 matrix.
+pub fn mat_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+    [
+        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
+        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
+        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
+    ]
+}
+
+/// IMU path: the raw accelerometer times the per-axis sign gives the specific force in torso
+/// axes; rotated into the ground frame and with gravity removed it is the torso's acceleration
+/// (x, y, z) in m/s².
+pub fn imu_acceleration(
+    accelerometer_raw: [f64; 3],
+    sign: [f64; 3],
+    tilt: &[[f64; 3]; 3],
+    gravity_m_s2: f64,
+) -> [f64; 3] {
+    let f = [
+        accelerometer_raw[0] * sign[0],
+        accelerometer_raw[1] * sign[1],
+        accelerometer_raw[2] * sign[2],
+    ];
+    let w = mat_vec(tilt, f);
+    [w[0], w[1], w[2] - gravity_m_s2]
+}
+
+/// Model ZMP of the linear inverted pendulum (eq. 3): `x'_zmp = x_c − Z_c·ẍ_c / g`.
+pub fn model_zmp(com_m: f64, com_height_m: f64, com_acc_m_s2: f64, gravity_m_s2: f64) -> f64 {
+    com_m - com_height_m * com_acc_m_s2 / gravity_m_s2
+}
+
+/// Force from the ZMP difference (eq. 8): `F = M·g·(zmp_measured − zmp_model) / h`.
+///
+/// With the force acting at height `h` above the sole, the moment balance about the ground gives
+/// `zmp_measured = x_c − Z_c·ẍ_c/g + F·h/(M·g)`; the paper's eq. 8 is the case `h = Z_c`.
+/// A backward pull moves the measured ZMP behind the model ZMP and gives a negative force.
+pub fn force_from_zmp_difference(
+    mass_kg: f64,
+    gravity_m_s2: f64,
+    zmp_difference_m: f64,
+    lever_m: f64,
+) -> f64 {
+    mass_kg * gravity_m_s2 * zmp_difference_m / lever_m
+}
+
+/// Output deadband: values with `|x| < band` become 0, others pass unchanged.
+pub fn deadband(x: f64, band: f64) -> f64 {
+    if x.abs() < band { 0.0 } else { x }
+}
+
+/// First-order low-pass filter `y += α·(x − y)` with `α = 1 − exp(−2π·f_c·T)` (exact
+/// discretisation of `τ·ẏ + y = x`, `τ = 1/(2π f_c)`). The cutoff may change between steps
+/// without a jump in the output (the state is kept).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LowPass {
+    state: f64,
+    initialised: bool,
+}
+
+impl LowPass {
+    /// Smoothing factor for cutoff `cutoff_hz` and sample period `period_s`.
+    pub fn alpha(cutoff_hz: f64, period_s: f64) -> f64 {
+        let a = 1.0 - (-2.0 * std::f64::consts::PI * cutoff_hz * period_s).exp();
+        if a.is_finite() {
+            a.clamp(0.0, 1.0)
+        } else {
+            1.0
+        }
+    }
+
+    /// Feed one sample; the first sample initialises the state (no start-up transient).
+    pub fn update(&mut self, x: f64, cutoff_hz: f64, period_s: f64) -> f64 {
+        if !self.initialised {
+            self.state = x;
+            self.initialised = true;
+        } else {
+            self.state += Self::alpha(cutoff_hz, period_s) * (x - self.state);
+        }
+        self.state
+    }
+
+    /// Current output.
+    pub fn value(&self) -> f64 {
+        self.state
+    }
+
+    /// Shift the state by `delta` (used when the tare offset is applied, so the output does
+    /// not have to re-converge).
+    pub fn shift(&mut self, delta: f64) {
+        self.state += delta;
+    }
+
+    /// Forget the state.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+}
+
+/// Scalar Kalman filter on a random-walk state observed directly with white noise
+/// (`x_k = x_{k−1} + w`, `z_k = x_k + v`). Per axis, the force state of the LIPM is observed
+/// through the ZMP difference `Δ = F·h/(M·g) + v`; see docs/observer.md.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ScalarKalman {
+    x: f64,
+    p: f64,
+    initialised: bool,
+}
+
+impl ScalarKalman {
+    /// One predict + update; `q` is the process variance per step, `r` the measurement
+    /// variance. Returns the posterior mean.
+    pub fn update(&mut self, z: f64, q: f64, r: f64) -> f64 {
+        if !self.initialised {
+            self.x = z;
+            self.p = r;
+            self.initialised = true;
+            return self.x;
+        }
+        self.p += q;
+        let k = self.p / (self.p + r);
+        self.x += k * (z - self.x);
+        self.p *= 1.0 - k;
+        self.x
+    }
+
+    /// Posterior mean.
+    pub fn value(&self) -> f64 {
+        self.x
+    }
+
+    /// Posterior variance.
+    pub fn variance(&self) -> f64 {
+        self.p
+    }
+
+    /// Shift the mean by `delta`.
+    pub fn shift(&mut self, delta: f64) {
+        self.x += delta;
+    }
+
+    /// Forget the state.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const P4: [[f64; 2]; 4] = [[0.07, 0.03], [0.07, -0.02], [-0.03, 0.03], [-0.03, -0.02]];
+
+    #[test]
+    fn foot_cop_is_the_force_weighted_mean() {
+        let (t, c) = foot_cop(&[1.0, 1.0, 1.0, 1.0], &P4, 0.5);
+        assert_eq!(t, 4.0);
+        let c = c.unwrap();
+        assert!((c[0] - 0.02).abs() < 1e-12 && (c[1] - 0.005).abs() < 1e-12);
+        // All load on the front-left cell.
+        let (_, c) = foot_cop(&[3.0, 0.0, 0.0, 0.0], &P4, 0.5);
+        assert_eq!(c.unwrap(), [0.07, 0.03]);
+        // Negative readings count as zero, too little load gives no CoP.
+        let (t, c) = foot_cop(&[0.2, -5.0, 0.0, 0.0], &P4, 0.5);
+        assert_eq!(t, 0.2);
+        assert!(c.is_none());
+    }
+
+    #[test]
+    fn combine_weights_by_force_and_skips_unloaded_feet() {
+        let c = combine_cop((30.0, Some([0.0, 0.05])), (10.0, Some([0.04, -0.05]))).unwrap();
+        assert!((c[0] - 0.01).abs() < 1e-12 && (c[1] - 0.025).abs() < 1e-12);
+        assert_eq!(
+            combine_cop((0.1, None), (10.0, Some([0.04, -0.05]))),
+            Some([0.04, -0.05])
+        );
+        assert_eq!(combine_cop((0.1, None), (0.0, None)), None);
+    }
+
+    #[test]
+    fn schmitt_trigger_has_hysteresis() {
+        let mut s = SchmittTrigger::new(2.0);
+        assert!(!s.update(1.9));
+        assert!(s.update(2.1));
+        assert!(s.update(-1.9));
+        assert!(s.update(0.0));
+        assert!(!s.update(-2.1));
+        assert!(!s.update(1.0));
+    }
+
+    #[test]
+    fn imu_upright_and_still_gives_zero_acceleration() {
+        // NAO V5 raw reading standing upright: (0, 0, -9.81).
+        let a = imu_acceleration(
+            [0.0, 0.0, -9.81],
+            [-1.0, 1.0, -1.0],
+            &torso_tilt(0.0, 0.0),
+            9.81,
+        );
+        assert!(a.iter().all(|v| v.abs() < 1e-12), "{a:?}");
+        // Leaning forward by 0.1 rad: the specific force keeps pointing up in the world, so in
+        // torso axes f = (−g·sin p, 0, g·cos p); the world acceleration is still zero.
+        let p: f64 = 0.1;
+        let raw = [9.81 * p.sin(), 0.0, -9.81 * p.cos()];
+        let a = imu_acceleration(raw, [-1.0, 1.0, -1.0], &torso_tilt(0.0, p), 9.81);
+        assert!(a.iter().all(|v| v.abs() < 1e-9), "{a:?}");
+        // Leaning right (roll > 0): f_y = +g·sin r in torso axes.
+        let r: f64 = 0.1;
+        let raw = [0.0, 9.81 * r.sin(), -9.81 * r.cos()];
+        let a = imu_acceleration(raw, [-1.0, 1.0, -1.0], &torso_tilt(r, 0.0), 9.81);
+        assert!(a.iter().all(|v| v.abs() < 1e-9), "{a:?}");
+        // Accelerating forward at 1 m/s² upright: raw x = −1 on a V5.
+        let a = imu_acceleration(
+            [-1.0, 0.0, -9.81],
+            [-1.0, 1.0, -1.0],
+            &torso_tilt(0.0, 0.0),
+            9.81,
+        );
+        assert!((a[0] - 1.0).abs() < 1e-12);
+        // The wrong sign (V6 convention on V5 data) would flip y.
+        let a = imu_acceleration(
+            [0.0, 0.5, -9.81],
+            [-1.0, -1.0, -1.0],
+            &torso_tilt(0.0, 0.0),
+            9.81,
+        );
+        assert!((a[1] + 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn model_zmp_and_force_equations() {
+        // CoM accelerating forward puts the ZMP behind the CoM.
+        assert!((model_zmp(0.02, 0.26, 1.0, 9.81) - (0.02 - 0.26 / 9.81)).abs() < 1e-15);
+        // Static moment balance: x_cop = x_com + F·h/(m·g) inverts exactly.
+        let (m, g, h, f) = (5.3, 9.81, 0.315, -2.0);
+        let dz = f * h / (m * g);
+        assert!((force_from_zmp_difference(m, g, dz, h) - f).abs() < 1e-12);
+    }
+
+    #[test]
+    fn deadband_zeroes_small_values_only() {
+        assert_eq!(deadband(0.49, 0.5), 0.0);
+        assert_eq!(deadband(-0.49, 0.5), 0.0);
+        assert_eq!(deadband(-0.51, 0.5), -0.51);
+    }
+
+    #[test]
+    fn low_pass_has_the_right_time_constant_and_no_startup_transient() {
+        let mut lp = LowPass::default();
+        assert_eq!(lp.update(3.0, 4.0, 0.01), 3.0);
+        // Step from 0: after one time constant the output is at 1 − 1/e.
+        let mut lp = LowPass::default();
+        lp.update(0.0, 1.0, 0.001);
+        let tau = 1.0 / (2.0 * std::f64::consts::PI);
+        let n = (tau / 0.001).round() as usize;
+        let mut y = 0.0;
+        for _ in 0..n {
+            y = lp.update(1.0, 1.0, 0.001);
+        }
+        assert!((y - (1.0 - (-1.0f64).exp())).abs() < 0.01, "{y}");
+        // Changing the cutoff does not move the output.
+        let before = lp.value();
+        let after = lp.update(before, 0.1, 0.001);
+        assert_eq!(before, after);
+        assert!(LowPass::alpha(1e9, 1.0) <= 1.0 && LowPass::alpha(0.0, 1.0) == 0.0);
+    }
+
+    #[test]
+    fn scalar_kalman_converges_to_a_constant() {
+        let mut k = ScalarKalman::default();
+        k.update(0.0, 1e-4, 1.0);
+        let mut x = 0.0;
+        for _ in 0..2000 {
+            x = k.update(2.0, 1e-4, 1.0);
+        }
+        assert!((x - 2.0).abs() < 1e-3);
+        assert!(k.variance() > 0.0 && k.variance() < 1.0);
+    }
+}

@@ -1,0 +1,218 @@
+//! Test harness for the simulated sessions in `tests/data/sim/`: a tiny CSV reader, a runner
+//! and the scoring metrics (steady-state error, settling times, false detections).
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+use naoforce_kinematics::{RobotModel, bundled};
+use naoforce_observer::keys::InputLayout;
+use naoforce_observer::{Estimate, Observer, ObserverConfig};
+
+/// A parsed CSV: header and rows (empty cell = NaN), `#` lines skipped.
+pub struct Csv {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl Csv {
+    pub fn read(path: &std::path::Path) -> Csv {
+        let text = std::fs::read_to_string(path)
+            .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+        let mut lines = text
+            .lines()
+            .filter(|l| !l.starts_with('#') && !l.is_empty());
+        let header: Vec<String> = lines
+            .next()
+            .expect("header")
+            .split(',')
+            .map(|s| s.trim().to_owned())
+            .collect();
+        let rows = lines
+            .map(|l| {
+                l.split(',')
+                    .map(|c| c.trim().parse::<f64>().unwrap_or(f64::NAN))
+                    .collect::<Vec<f64>>()
+            })
+            .filter(|r| r.len() == header.len())
+            .collect();
+        Csv { header, rows }
+    }
+
+    pub fn col(&self, name: &str) -> Vec<f64> {
+        let i = self
+            .header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name}"));
+        self.rows.iter().map(|r| r[i]).collect()
+    }
+}
+
+pub fn sim_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/sim")
+}
+
+pub fn v5_model() -> RobotModel {
+    RobotModel::from_urdf_str(bundled::NAO_V5_URDF, "nao-v5.urdf").expect("bundled V5 model")
+}
+
+/// A session: sensor rows and truth.
+pub struct Session {
+    pub name: String,
+    pub sensors: Csv,
+    pub truth: Csv,
+}
+
+pub fn session(name: &str) -> Session {
+    let dir = sim_dir();
+    Session {
+        name: name.to_owned(),
+        sensors: Csv::read(&dir.join(format!("{name}.csv"))),
+        truth: Csv::read(&dir.join(format!("{name}.truth.csv"))),
+    }
+}
+
+/// Run the observer over a session's sensor rows.
+pub fn run(config: &ObserverConfig, s: &Session) -> Vec<Estimate> {
+    let model = v5_model();
+    let layout = InputLayout::new(&model);
+    let map = layout
+        .column_map(&s.sensors.header)
+        .expect("session has all required keys");
+    let mut joints = model.zero_angles();
+    let mut obs = Observer::new(config, model).expect("observer");
+    let mut values = vec![None; map.len()];
+    let ti = s.sensors.header.iter().position(|h| h == "time_s").unwrap();
+    let mut out = Vec::with_capacity(s.sensors.rows.len());
+    for row in &s.sensors.rows {
+        for (v, m) in values.iter_mut().zip(&map) {
+            *v = m.and_then(|c| row.get(c).copied()).filter(|x| !x.is_nan());
+        }
+        let sample = layout
+            .sample(row[ti], &values, &mut joints)
+            .expect("sample");
+        out.push(obs.step(&sample));
+    }
+    out
+}
+
+/// Scores of one axis of one session.
+#[derive(Debug, Clone, Copy)]
+pub struct Score {
+    /// Force onset time (first non-zero truth), s; NaN without a force.
+    pub onset_s: f64,
+    /// True steady force, N.
+    pub truth_n: f64,
+    /// Mean estimate over the last 2 s, N.
+    pub steady_n: f64,
+    /// (steady − truth)/|truth|, %.
+    pub steady_error_pct: f64,
+    /// Time after onset from which the estimate stays within ±20 % of the truth, s.
+    pub settle20_s: f64,
+    /// Same for ±10 %.
+    pub settle10_s: f64,
+    /// Samples with |F| > 0.5 N before the onset (on this axis).
+    pub false_before: usize,
+    /// Fraction of all samples with |F| > 0.5 N (for sessions without a force), %.
+    pub above_half_pct: f64,
+    /// Largest |F| before the onset, N.
+    pub max_before_n: f64,
+}
+
+/// Score axis `axis` (0 = x, 1 = y) of `est` against `s`'s truth. `raw` uses the force before
+/// the deadband.
+pub fn score(s: &Session, est: &[Estimate], axis: usize) -> Score {
+    let tt = s.truth.col("time_s");
+    let tf = s.truth.col(if axis == 0 { "fext_x_N" } else { "fext_y_N" });
+    let f: Vec<f64> = est
+        .iter()
+        .map(|e| if axis == 0 { e.force_x_n } else { e.force_y_n })
+        .collect();
+    let n = f.len().min(tf.len());
+    let onset = (0..n).find(|&i| tf[i].abs() > 1e-9);
+    let t_end = tt[n - 1];
+    let steady: Vec<f64> = (0..n)
+        .filter(|&i| tt[i] > t_end - 2.0)
+        .map(|i| f[i])
+        .collect();
+    let steady_n = steady.iter().sum::<f64>() / steady.len().max(1) as f64;
+    let truth_n = tf[n - 1];
+    let (onset_s, settle20, settle10, false_before, max_before) = match onset {
+        Some(k) => {
+            let settle = |tol: f64| {
+                let mut last_bad = None;
+                for i in k..n {
+                    if (f[i] - tf[i]).abs() > tol * tf[i].abs() {
+                        last_bad = Some(i);
+                    }
+                }
+                match last_bad {
+                    None => 0.0,
+                    Some(i) if i + 1 < n => tt[i + 1] - tt[k],
+                    Some(_) => f64::INFINITY,
+                }
+            };
+            let fb = (0..k).filter(|&i| f[i].abs() > 0.5).count();
+            let mb = (0..k).map(|i| f[i].abs()).fold(0.0, f64::max);
+            (tt[k], settle(0.2), settle(0.1), fb, mb)
+        }
+        None => (
+            f64::NAN,
+            f64::NAN,
+            f64::NAN,
+            (0..n).filter(|&i| f[i].abs() > 0.5).count(),
+            (0..n).map(|i| f[i].abs()).fold(0.0, f64::max),
+        ),
+    };
+    let above = (0..n).filter(|&i| f[i].abs() > 0.5).count();
+    Score {
+        onset_s,
+        truth_n,
+        steady_n,
+        steady_error_pct: if truth_n.abs() > 1e-9 {
+            100.0 * (steady_n - truth_n) / truth_n.abs()
+        } else {
+            f64::NAN
+        },
+        settle20_s: settle20,
+        settle10_s: settle10,
+        false_before,
+        above_half_pct: 100.0 * above as f64 / n.max(1) as f64,
+        max_before_n: max_before,
+    }
+}
+
+/// Markdown table row.
+pub fn table_row(variant: &str, s: &Session, axis: usize, sc: &Score) -> String {
+    format!(
+        "| {variant} | {} | {} | {:.2} | {:.3} | {:+.1} | {:.3} | {:.3} | {} | {:.2} | {:.1} |",
+        s.name,
+        if axis == 0 { "x" } else { "y" },
+        sc.truth_n,
+        sc.steady_n,
+        sc.steady_error_pct,
+        sc.settle20_s,
+        sc.settle10_s,
+        sc.false_before,
+        sc.max_before_n,
+        sc.above_half_pct
+    )
+}
+
+pub const TABLE_HEADER: &str = "| variant | session | axis | truth N | steady N | steady err % | settle ±20 % s | settle ±10 % s | false det. before | max |F| before N | |F|>0.5 N % |\n|---|---|---|---|---|---|---|---|---|---|---|";
+
+/// Write estimates as CSV (for inspection) when `NAOFORCE_DUMP_DIR` is set.
+pub fn maybe_dump(tag: &str, s: &Session, est: &[Estimate]) {
+    if let Ok(dir) = std::env::var("NAOFORCE_DUMP_DIR") {
+        let mut out = String::from(Estimate::CSV_HEADER);
+        out.push('\n');
+        for e in est {
+            e.write_csv_fields(&mut out);
+            out.push('\n');
+        }
+        let _ = std::fs::write(
+            PathBuf::from(dir).join(format!("{tag}_{}.est.csv", s.name)),
+            out,
+        );
+    }
+}
