@@ -1,2 +1,14 @@
-//! The daemon loop behind `naoforce run` and `naoforce demo`: tick schedule, sinks, health. Owned by the daemon work.
-#![allow(dead_code)]
+//! The daemon behind `naoforce run` and `naoforce demo`: a fixed tick schedule, one batch read
+//! per tick, the observer step, and the sinks (ALMemory write-back, NDJSON stream, CSV), with
+//! health statistics and reconnection. See docs/daemon.md.
+
+#![allow(dead_code)] // temporary: wired into `naoforce run` in the next commit
+pub mod csv_sink;
+pub mod health;
+pub mod histogram;
+pub mod ndjson;
+pub mod record;
+pub mod run_loop;
+pub mod schedule;
+pub mod sinks_config;
+pub mod writeback;

@@ -1,0 +1,838 @@
+//! The run loop: on every tick of a fixed schedule, one read of every input key (plus
+//! `DCM/Time`), one observer step, one publication to every sink. Generic over where the
+//! samples come from ([`Connector`] / [`Link`]) and over the estimator ([`Pipeline`]) so the
+//! loop itself is tested without a robot; `naoforce run` plugs in the qi client and the observer.
+//!
+//! Connection handling: when the link is down the loop keeps ticking (those ticks are counted
+//! as offline), tries to connect again with a capped exponential backoff, and after a
+//! reconnection resumes on the schedule; if the robot was away longer than
+//! [`LoopOptions::retare_after`] the observer is reset (it re-tares). The loop never ends
+//! because the robot went away: only the stop signal or the `--duration` ends it, between ticks.
+
+use super::csv_sink::CsvSink;
+use super::health::{Health, HealthSnapshot, Scope, SinkCounters};
+use super::ndjson::Broadcaster;
+use super::record::{StepOutput, TickRecord};
+use super::schedule::Ticker;
+use super::writeback::{BatchBuilder, ErrorGate, MemoryPort, WriteBack};
+use std::future::Future;
+use std::time::Duration;
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+/// The DCM clock key (ms).
+pub const DCM_TIME_KEY: &str = "DCM/Time";
+
+/// Turns one tick's values into an estimate.
+pub trait Pipeline: Send {
+    /// ALMemory keys of one sample, in the order `step` expects them (without `DCM/Time`).
+    fn input_keys(&self) -> &[String];
+    /// Header of the estimate CSV (also the keys of the NDJSON `estimate` object).
+    fn csv_columns(&self) -> Vec<String>;
+    /// One observer step; an error (e.g. a missing key) skips the tick.
+    fn step(&mut self, time_s: f64, values: &[Option<f64>]) -> Result<StepOutput, String>;
+    /// Forget the state (re-tare), e.g. after the robot was away for long.
+    fn reset(&mut self);
+}
+
+/// A read failure.
+#[derive(Debug)]
+pub enum ReadError {
+    /// The connection is gone: reconnect.
+    Lost(String),
+    /// This call failed but the connection may be fine (e.g. an error reply).
+    Failed(String),
+}
+
+/// One connection to the robot.
+pub trait Link: Send {
+    type Memory: MemoryPort;
+    /// One batch read of `keys`; `None` for a key the robot does not have.
+    fn read(
+        &mut self,
+        keys: &[String],
+    ) -> impl Future<Output = Result<Vec<Option<f64>>, ReadError>> + Send;
+    /// Handle for the ALMemory write-back on this connection.
+    fn memory(&self) -> Self::Memory;
+}
+
+/// Makes connections.
+pub trait Connector: Send {
+    type Link: Link;
+    fn connect(&mut self) -> impl Future<Output = Result<Self::Link, String>> + Send;
+    /// Where it connects, for messages.
+    fn target(&self) -> String;
+}
+
+/// Timing and recovery settings of the loop.
+#[derive(Clone, Debug)]
+pub struct LoopOptions {
+    pub period: Duration,
+    /// Stop after this long (`--duration`).
+    pub duration: Option<Duration>,
+    /// Bound on one read round trip; a read that takes longer fails the tick.
+    pub read_timeout: Duration,
+    /// This many consecutive timed-out reads mean the link is lost.
+    pub lost_after_timeouts: u32,
+    pub connect_timeout: Duration,
+    pub backoff_initial: Duration,
+    pub backoff_max: Duration,
+    /// Reset (re-tare) the observer when the robot was away at least this long.
+    pub retare_after: Duration,
+    /// Health line in the log every so often (info level).
+    pub log_interval: Duration,
+    /// Window of the health figures carried in the stream.
+    pub health_window: Duration,
+    /// Bound on the final flush of each sink.
+    pub shutdown_grace: Duration,
+    /// Bound on each write-back call.
+    pub write_timeout: Duration,
+}
+
+impl LoopOptions {
+    pub fn with_period(period: Duration) -> Self {
+        Self {
+            period,
+            duration: None,
+            read_timeout: Duration::from_millis(500),
+            lost_after_timeouts: 4,
+            connect_timeout: Duration::from_secs(2),
+            backoff_initial: Duration::from_millis(200),
+            backoff_max: Duration::from_secs(2),
+            retare_after: Duration::from_secs(1),
+            log_interval: Duration::from_secs(5),
+            health_window: Duration::from_secs(1),
+            shutdown_grace: Duration::from_millis(500),
+            write_timeout: Duration::from_millis(500),
+        }
+    }
+}
+
+/// Capped exponential backoff.
+#[derive(Clone, Debug)]
+pub struct Backoff {
+    initial: Duration,
+    max: Duration,
+    next: Duration,
+}
+
+impl Backoff {
+    pub fn new(initial: Duration, max: Duration) -> Self {
+        Self {
+            initial,
+            max: max.max(initial),
+            next: initial,
+        }
+    }
+    /// The delay before the next attempt; doubles up to the cap.
+    pub fn next_delay(&mut self) -> Duration {
+        let d = self.next;
+        self.next = (self.next * 2).min(self.max);
+        d
+    }
+    pub fn reset(&mut self) {
+        self.next = self.initial;
+    }
+}
+
+/// A callback that sees every published record.
+pub type Tap = Box<dyn FnMut(&TickRecord) + Send>;
+
+/// Where each tick goes. Every sink is optional and fails alone.
+pub struct Sinks<M: MemoryPort> {
+    pub csv: Option<CsvSink<std::fs::File>>,
+    pub ndjson: Option<Broadcaster>,
+    pub almemory: Option<BatchBuilder>,
+    /// Called with every record (the demo's status line and summary).
+    pub tap: Option<Tap>,
+    pub _memory: std::marker::PhantomData<M>,
+}
+
+impl<M: MemoryPort> Default for Sinks<M> {
+    fn default() -> Self {
+        Self {
+            csv: None,
+            ndjson: None,
+            almemory: None,
+            tap: None,
+            _memory: std::marker::PhantomData,
+        }
+    }
+}
+
+/// Converts `DCM/Time` (ms, a 32-bit counter) into seconds that keep increasing across
+/// wrap-arounds and reconnections.
+#[derive(Clone, Debug, Default)]
+struct RobotClock {
+    last_raw: Option<i64>,
+    time_s: f64,
+}
+
+impl RobotClock {
+    /// `Some(time_s)` if the clock advanced, `None` if it did not (stale sample).
+    fn advance(&mut self, raw_ms: f64, fallback_step_s: f64) -> Option<f64> {
+        let raw = raw_ms as i64;
+        match self.last_raw {
+            None => {
+                self.last_raw = Some(raw);
+                if self.time_s > 0.0 {
+                    self.time_s += fallback_step_s; // re-based after a reconnection
+                }
+                Some(self.time_s)
+            }
+            Some(last) => {
+                // wrapping difference on the 32-bit counter
+                let delta = i64::from((raw as i32).wrapping_sub(last as i32));
+                self.last_raw = Some(raw);
+                if delta == 0 {
+                    None
+                } else if delta < 0 {
+                    // clock went back (robot or replay restarted): continue monotonically
+                    self.time_s += fallback_step_s;
+                    Some(self.time_s)
+                } else {
+                    self.time_s += delta as f64 / 1000.0;
+                    Some(self.time_s)
+                }
+            }
+        }
+    }
+
+    fn rebase(&mut self) {
+        self.last_raw = None;
+    }
+}
+
+/// Run until `stop` turns true (or its sender goes away) or the duration elapses. Returns the
+/// pipeline (for callers that collected estimates) and the whole-run health.
+pub async fn run_daemon<C: Connector, P: Pipeline>(
+    mut connector: C,
+    mut pipeline: P,
+    mut sinks: Sinks<<C::Link as Link>::Memory>,
+    opts: &LoopOptions,
+    mut stop: watch::Receiver<bool>,
+    counters: std::sync::Arc<SinkCounters>,
+) -> (P, HealthSnapshot) {
+    let start = Instant::now();
+    let end = opts.duration.map(|d| start + d);
+    let mut health = Health::new(start);
+    health.sinks = counters.clone();
+    let writeback: Option<WriteBack<<C::Link as Link>::Memory>> = sinks
+        .almemory
+        .as_ref()
+        .map(|_| WriteBack::spawn(counters.clone(), opts.write_timeout));
+
+    let mut keys: Vec<String> = pipeline.input_keys().to_vec();
+    let n_inputs = keys.len();
+    keys.push(DCM_TIME_KEY.to_string());
+    let columns = pipeline.csv_columns();
+
+    let mut ticker = Ticker::new(opts.period);
+    let mut link: Option<C::Link> = None;
+    let mut backoff = Backoff::new(opts.backoff_initial, opts.backoff_max);
+    let mut next_attempt = start;
+    let mut away_since: Option<Instant> = None; // set when a connection is lost
+    let mut attempts = 0u64;
+    let mut clock = RobotClock::default();
+    let mut last_inputs: Vec<Option<f64>> = Vec::new();
+    let mut timeouts = 0u32;
+    let mut read_gate = ErrorGate::new(Duration::from_secs(5));
+    let mut step_gate = ErrorGate::new(Duration::from_secs(5));
+    let mut csv_gate = ErrorGate::new(Duration::from_secs(5));
+    let mut window: Option<HealthSnapshot> = None;
+    let mut next_window = start + opts.health_window;
+    let mut next_log = start + opts.log_interval;
+    let period_s = opts.period.as_secs_f64();
+
+    loop {
+        let end_sleep = async {
+            match end {
+                Some(e) => tokio::time::sleep_until(e).await,
+                None => std::future::pending().await,
+            }
+        };
+        let tick = tokio::select! {
+            biased;
+            _ = stop.changed() => break,
+            _ = end_sleep => break,
+            t = ticker.tick() => t,
+        };
+        if *stop.borrow() {
+            break;
+        }
+        let now = Instant::now();
+        health.on_tick(now, tick.lateness, tick.missed_before);
+        if now >= next_window {
+            window = Some(health.snapshot(now, Scope::Window));
+            next_window = now + opts.health_window;
+        }
+        if now >= next_log {
+            log_health(&health.snapshot(now, Scope::Run), window.as_ref());
+            next_log = now + opts.log_interval;
+        }
+
+        // Not connected: this tick has no data; maybe try to connect.
+        let Some(l) = link.as_mut() else {
+            health.on_offline_tick();
+            if now < next_attempt {
+                continue;
+            }
+            attempts += 1;
+            let before = ticker.schedule().missed_total();
+            let attempt = tokio::select! {
+                biased;
+                _ = stop.changed() => break,
+                r = tokio::time::timeout(opts.connect_timeout, connector.connect()) => r,
+            };
+            match attempt {
+                Ok(Ok(new_link)) => {
+                    let away = away_since.map(|t| t.elapsed());
+                    health.on_connected();
+                    match away {
+                        Some(a) => {
+                            tracing::warn!(
+                                target = %connector.target(),
+                                away_s = a.as_secs_f64(),
+                                attempts,
+                                "reconnected"
+                            );
+                            if a >= opts.retare_after {
+                                tracing::info!("robot was away long: observer reset (re-tare)");
+                                pipeline.reset();
+                                if let Some(b) = sinks.almemory.as_mut() {
+                                    b.reset();
+                                }
+                            }
+                        }
+                        None => tracing::info!(target = %connector.target(), "connected"),
+                    }
+                    link = Some(new_link);
+                    backoff.reset();
+                    attempts = 0;
+                    away_since = None;
+                    clock.rebase();
+                    last_inputs.clear();
+                    timeouts = 0;
+                }
+                Ok(Err(e)) => {
+                    let delay = backoff.next_delay();
+                    tracing::warn!(target = %connector.target(), error = %e, attempt = attempts,
+                        retry_in_s = delay.as_secs_f64(), "cannot connect");
+                    next_attempt = Instant::now() + delay;
+                }
+                Err(_) => {
+                    let delay = backoff.next_delay();
+                    tracing::warn!(target = %connector.target(), attempt = attempts,
+                        retry_in_s = delay.as_secs_f64(), "connect timed out");
+                    next_attempt = Instant::now() + delay;
+                }
+            }
+            ticker.skip_elapsed();
+            health.on_skipped(ticker.schedule().missed_total() - before);
+            continue;
+        };
+
+        // One read of every key.
+        let sent = Instant::now();
+        let reply = tokio::time::timeout(opts.read_timeout, l.read(&keys)).await;
+        let rtt = sent.elapsed();
+        let lost = match reply {
+            Ok(Ok(values)) => {
+                timeouts = 0;
+                health.on_read(rtt);
+                if values.len() != keys.len() {
+                    health.on_failed_read();
+                    if let Some(n) = read_gate.allow() {
+                        tracing::warn!(
+                            got = values.len(),
+                            want = keys.len(),
+                            suppressed = n,
+                            "getListData reply has the wrong length"
+                        );
+                    }
+                    continue;
+                }
+                let (inputs, dcm) = values.split_at(n_inputs);
+                let dcm = dcm.first().copied().flatten();
+                let time_s = match dcm {
+                    Some(ms) => clock.advance(ms, period_s),
+                    None => {
+                        let same = last_inputs.len() == inputs.len()
+                            && last_inputs
+                                .iter()
+                                .zip(inputs)
+                                .all(|(a, b)| a.map(f64::to_bits) == b.map(f64::to_bits));
+                        (!same).then(|| sent.saturating_duration_since(start).as_secs_f64())
+                    }
+                };
+                last_inputs.clear();
+                last_inputs.extend_from_slice(inputs);
+                let Some(time_s) = time_s else {
+                    health.on_stale();
+                    continue;
+                };
+                match pipeline.step(time_s, inputs) {
+                    Ok(out) => {
+                        health.on_estimate();
+                        let rec = TickRecord {
+                            tick: tick.index,
+                            time_s,
+                            robot_time: dcm.is_some(),
+                            rtt_ms: rtt.as_secs_f64() * 1e3,
+                            out,
+                        };
+                        publish(
+                            &rec,
+                            &columns,
+                            &mut sinks,
+                            writeback.as_ref(),
+                            l,
+                            window.as_ref(),
+                            &counters,
+                            &mut csv_gate,
+                        );
+                    }
+                    Err(e) => {
+                        health.on_failed_read();
+                        if let Some(n) = step_gate.allow() {
+                            tracing::warn!(error = %e, suppressed = n, "sample skipped");
+                        }
+                    }
+                }
+                false
+            }
+            Ok(Err(ReadError::Lost(e))) => {
+                health.on_failed_read();
+                tracing::warn!(target = %connector.target(), error = %e,
+                    "connection lost; reconnecting");
+                true
+            }
+            Ok(Err(ReadError::Failed(e))) => {
+                health.on_failed_read();
+                if let Some(n) = read_gate.allow() {
+                    tracing::warn!(error = %e, suppressed = n, "read failed");
+                }
+                false
+            }
+            Err(_) => {
+                health.on_failed_read();
+                timeouts += 1;
+                if let Some(n) = read_gate.allow() {
+                    tracing::warn!(
+                        timeout_ms = opts.read_timeout.as_millis() as u64,
+                        suppressed = n,
+                        "read timed out"
+                    );
+                }
+                if timeouts >= opts.lost_after_timeouts {
+                    tracing::warn!(target = %connector.target(), timeouts,
+                        "robot not answering; reconnecting");
+                    true
+                } else {
+                    false
+                }
+            }
+        };
+        if lost {
+            link = None;
+            health.on_disconnected();
+            away_since = Some(Instant::now());
+            next_attempt = Instant::now() + backoff.next_delay();
+        }
+    }
+
+    // Shutdown: the last tick is complete; flush and close every sink.
+    drop(link);
+    if let Some(csv) = sinks.csv.as_mut()
+        && let Err(e) = csv.flush()
+    {
+        tracing::warn!(error = %e, "CSV flush failed");
+        SinkCounters::add(&counters.csv_errors, 1);
+    }
+    if let Some(wb) = writeback {
+        wb.shutdown(opts.shutdown_grace).await;
+    }
+    if let Some(b) = sinks.ndjson.take() {
+        b.shutdown(opts.shutdown_grace).await;
+    }
+    let summary = health.snapshot(Instant::now(), Scope::Run);
+    log_health(&summary, None);
+    (pipeline, summary)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn publish<L: Link>(
+    rec: &TickRecord,
+    columns: &[String],
+    sinks: &mut Sinks<L::Memory>,
+    writeback: Option<&WriteBack<L::Memory>>,
+    link: &L,
+    window: Option<&HealthSnapshot>,
+    counters: &SinkCounters,
+    csv_gate: &mut ErrorGate,
+) {
+    if let (Some(builder), Some(wb)) = (sinks.almemory.as_mut(), writeback) {
+        wb.submit(&link.memory(), builder.build(rec));
+    }
+    if let Some(b) = sinks.ndjson.as_ref()
+        && b.subscriber_count() > 0
+    {
+        b.publish(&rec.to_json_line(columns, window));
+    }
+    if let Some(csv) = sinks.csv.as_mut()
+        && let Err(e) = csv.write(rec)
+    {
+        SinkCounters::add(&counters.csv_errors, 1);
+        if let Some(n) = csv_gate.allow() {
+            tracing::warn!(error = %e, suppressed = n, "CSV write failed (the other sinks carry on)");
+        }
+    }
+    if let Some(tap) = sinks.tap.as_mut() {
+        tap(rec);
+    }
+}
+
+fn log_health(run: &HealthSnapshot, window: Option<&HealthSnapshot>) {
+    let w = window.unwrap_or(run);
+    tracing::info!(
+        uptime_s = format_args!("{:.1}", run.uptime_s),
+        connected = run.connected,
+        estimates = run.estimates,
+        missed = run.missed_ticks,
+        stale = run.stale_samples,
+        reconnects = run.reconnects,
+        rtt_p50_ms = ?w.rtt_p50_ms,
+        rtt_p99_ms = ?w.rtt_p99_ms,
+        lateness_p99_ms = ?w.lateness_p99_ms,
+        almemory_errors = run.almemory_errors,
+        subscribers = run.ndjson_subscribers,
+        "health"
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::daemon::writeback::{MemValue, WriteBackSettings};
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    use std::sync::{Arc, Mutex};
+
+    /// A fake robot: serves `x` = elapsed ms as its only key and a DCM clock; can be switched
+    /// off (connections refused, reads fail with Lost).
+    #[derive(Clone, Default)]
+    struct FakeRobot {
+        up: Arc<AtomicBool>,
+        connects: Arc<AtomicU64>,
+        written: Arc<Mutex<Vec<(String, MemValue)>>>,
+        read_delay: Duration,
+        freeze_clock: Arc<AtomicBool>,
+    }
+
+    struct FakeLink {
+        robot: FakeRobot,
+        born: std::time::Instant,
+        dcm: f64,
+    }
+
+    #[derive(Clone)]
+    struct FakeMem(Arc<Mutex<Vec<(String, MemValue)>>>);
+
+    impl MemoryPort for FakeMem {
+        async fn insert_list_data(&self, pairs: &[(String, MemValue)]) -> Result<(), String> {
+            self.0.lock().unwrap().extend_from_slice(pairs);
+            Ok(())
+        }
+        async fn raise_event(&self, key: &str, value: &MemValue) -> Result<(), String> {
+            self.0
+                .lock()
+                .unwrap()
+                .push((format!("event:{key}"), value.clone()));
+            Ok(())
+        }
+    }
+
+    impl Link for FakeLink {
+        type Memory = FakeMem;
+        async fn read(&mut self, keys: &[String]) -> Result<Vec<Option<f64>>, ReadError> {
+            tokio::time::sleep(self.robot.read_delay).await;
+            if !self.robot.up.load(Ordering::SeqCst) {
+                return Err(ReadError::Lost("peer closed".into()));
+            }
+            if !self.robot.freeze_clock.load(Ordering::SeqCst) {
+                self.dcm = 1000.0 + self.born.elapsed().as_secs_f64() * 1000.0;
+            }
+            Ok(keys
+                .iter()
+                .map(|k| match k.as_str() {
+                    "x" => Some(self.dcm),
+                    DCM_TIME_KEY => Some(self.dcm.floor()),
+                    _ => None,
+                })
+                .collect())
+        }
+        fn memory(&self) -> FakeMem {
+            FakeMem(self.robot.written.clone())
+        }
+    }
+
+    impl Connector for FakeRobot {
+        type Link = FakeLink;
+        async fn connect(&mut self) -> Result<FakeLink, String> {
+            if !self.up.load(Ordering::SeqCst) {
+                return Err("connection refused".into());
+            }
+            self.connects.fetch_add(1, Ordering::SeqCst);
+            Ok(FakeLink {
+                robot: self.clone(),
+                born: std::time::Instant::now(),
+                dcm: 0.0,
+            })
+        }
+        fn target(&self) -> String {
+            "fake".into()
+        }
+    }
+
+    /// Force = (x input / 1000, 0); counts resets.
+    struct FakePipeline {
+        keys: Vec<String>,
+        resets: Arc<AtomicU64>,
+        times: Vec<f64>,
+    }
+
+    impl Pipeline for FakePipeline {
+        fn input_keys(&self) -> &[String] {
+            &self.keys
+        }
+        fn csv_columns(&self) -> Vec<String> {
+            vec!["time_s".into(), "force_x_n".into()]
+        }
+        fn step(&mut self, time_s: f64, values: &[Option<f64>]) -> Result<StepOutput, String> {
+            let x = values
+                .first()
+                .copied()
+                .flatten()
+                .ok_or_else(|| "missing required input `x`".to_string())?;
+            self.times.push(time_s);
+            Ok(StepOutput {
+                force_x_n: 3.0,
+                force_y_n: 0.0,
+                support: "double".into(),
+                walking: false,
+                csv_fields: vec![format!("{time_s}"), format!("{}", x / 1000.0)],
+            })
+        }
+        fn reset(&mut self) {
+            self.resets.fetch_add(1, Ordering::SeqCst);
+        }
+    }
+
+    fn pipeline() -> FakePipeline {
+        FakePipeline {
+            keys: vec!["x".into()],
+            resets: Default::default(),
+            times: vec![],
+        }
+    }
+
+    fn opts(period_ms: u64, duration_ms: u64) -> LoopOptions {
+        let mut o = LoopOptions::with_period(Duration::from_millis(period_ms));
+        o.duration = Some(Duration::from_millis(duration_ms));
+        o.backoff_initial = Duration::from_millis(20);
+        o.backoff_max = Duration::from_millis(80);
+        o.retare_after = Duration::from_millis(100);
+        o
+    }
+
+    fn sinks() -> Sinks<FakeMem> {
+        Sinks {
+            almemory: Some(BatchBuilder::new(&WriteBackSettings {
+                prefix: "NaoForce".into(),
+                event: "NaoForce/ForceDetected".into(),
+                threshold_n: 2.0,
+                hysteresis_n: 0.5,
+            })),
+            ..Sinks::default()
+        }
+    }
+
+    #[test]
+    fn backoff_doubles_to_cap_and_resets() {
+        let mut b = Backoff::new(Duration::from_millis(100), Duration::from_millis(350));
+        let d: Vec<u128> = (0..4).map(|_| b.next_delay().as_millis()).collect();
+        assert_eq!(d, [100, 200, 350, 350]);
+        b.reset();
+        assert_eq!(b.next_delay(), Duration::from_millis(100));
+    }
+
+    #[test]
+    fn robot_clock_unwraps_and_detects_stale() {
+        let mut c = RobotClock::default();
+        assert_eq!(c.advance(1000.0, 0.01), Some(0.0));
+        assert_eq!(c.advance(1000.0, 0.01), None);
+        assert!((c.advance(1010.0, 0.01).unwrap() - 0.010).abs() < 1e-12);
+        // 32-bit wrap: i32::MAX -> i32::MIN is +1 ms
+        let mut w = RobotClock::default();
+        w.advance(f64::from(i32::MAX), 0.01);
+        assert!((w.advance(f64::from(i32::MIN), 0.01).unwrap() - 0.001).abs() < 1e-12);
+        // rebase after a reconnection keeps time increasing
+        c.rebase();
+        let t = c.advance(5.0, 0.01).unwrap();
+        assert!(t > 0.010);
+    }
+
+    #[tokio::test]
+    async fn estimates_every_tick_and_writes_back() {
+        let robot = FakeRobot::default();
+        robot.up.store(true, Ordering::SeqCst);
+        let counters = Arc::new(SinkCounters::default());
+        let seen = Arc::new(AtomicU64::new(0));
+        let mut s = sinks();
+        let seen2 = seen.clone();
+        s.tap = Some(Box::new(move |_r| {
+            seen2.fetch_add(1, Ordering::SeqCst);
+        }));
+        let (_tx, rx) = watch::channel(false);
+        let (p, h) = run_daemon(robot.clone(), pipeline(), s, &opts(10, 600), rx, counters).await;
+        assert!(h.estimates >= 30, "{h:?}");
+        assert_eq!(seen.load(Ordering::SeqCst), h.estimates);
+        assert_eq!(h.reconnects, 0);
+        assert!(h.rtt_p50_ms.is_some());
+        // sample times come from the fake DCM clock and increase
+        assert!(p.times.windows(2).all(|w| w[1] > w[0]));
+        let written = robot.written.lock().unwrap();
+        assert!(
+            written
+                .iter()
+                .any(|(k, v)| k == "NaoForce/Force/X" && *v == MemValue::Float(3.0))
+        );
+        assert!(
+            written
+                .iter()
+                .any(|(k, v)| k == "event:NaoForce/ForceDetected" && *v == MemValue::Float(1.0))
+        );
+    }
+
+    #[tokio::test]
+    async fn survives_the_robot_going_away_and_resumes_with_a_retare() {
+        let robot = FakeRobot::default();
+        robot.up.store(true, Ordering::SeqCst);
+        let resets = Arc::new(AtomicU64::new(0));
+        let mut p = pipeline();
+        p.resets = resets.clone();
+        let (_tx, rx) = watch::channel(false);
+        let r2 = robot.clone();
+        let flipper = tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            r2.up.store(false, Ordering::SeqCst);
+            tokio::time::sleep(Duration::from_millis(400)).await;
+            r2.up.store(true, Ordering::SeqCst);
+        });
+        let counters = Arc::new(SinkCounters::default());
+        let (p, h) = run_daemon(robot.clone(), p, sinks(), &opts(10, 1500), rx, counters).await;
+        flipper.await.unwrap();
+        assert_eq!(h.reconnects, 1, "{h:?}");
+        assert!(h.connected);
+        assert!(h.missed_ticks >= 20, "outage ticks must be counted: {h:?}");
+        assert!(h.offline_ticks > 0);
+        assert_eq!(
+            resets.load(Ordering::SeqCst),
+            1,
+            "re-tare after a long absence"
+        );
+        // estimates before and after the outage
+        let last = p.times.last().copied().unwrap();
+        assert!(h.estimates > 40, "{h:?}");
+        assert!(last > 0.5, "{last}");
+        assert!(
+            p.times.windows(2).all(|w| w[1] > w[0]),
+            "time must keep increasing"
+        );
+    }
+
+    #[tokio::test]
+    async fn never_connecting_still_ends_on_duration_with_all_ticks_missed() {
+        let robot = FakeRobot::default(); // down
+        let (_tx, rx) = watch::channel(false);
+        let (p, h) = run_daemon(
+            robot.clone(),
+            pipeline(),
+            sinks(),
+            &opts(10, 300),
+            rx,
+            Arc::new(SinkCounters::default()),
+        )
+        .await;
+        assert!(p.times.is_empty());
+        assert_eq!(h.estimates, 0);
+        assert!(!h.connected);
+        assert!(h.missed_ticks >= 20, "{h:?}");
+    }
+
+    #[tokio::test]
+    async fn a_frozen_robot_clock_gives_stale_samples_not_estimates() {
+        let robot = FakeRobot::default();
+        robot.up.store(true, Ordering::SeqCst);
+        robot.freeze_clock.store(true, Ordering::SeqCst);
+        let (_tx, rx) = watch::channel(false);
+        let (_p, h) = run_daemon(
+            robot,
+            pipeline(),
+            Sinks::default(),
+            &opts(10, 300),
+            rx,
+            Arc::new(SinkCounters::default()),
+        )
+        .await;
+        assert_eq!(h.estimates, 1, "only the first sample is fresh: {h:?}");
+        assert!(h.stale_samples >= 15, "{h:?}");
+    }
+
+    #[tokio::test]
+    async fn stop_signal_ends_the_loop_between_ticks() {
+        let robot = FakeRobot::default();
+        robot.up.store(true, Ordering::SeqCst);
+        let (tx, rx) = watch::channel(false);
+        let mut o = opts(10, 60_000);
+        o.duration = None;
+        let handle = tokio::spawn(async move {
+            run_daemon(
+                robot,
+                pipeline(),
+                Sinks::default(),
+                &o,
+                rx,
+                Default::default(),
+            )
+            .await
+        });
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        tx.send(true).unwrap();
+        let (_p, h) = tokio::time::timeout(Duration::from_secs(5), handle)
+            .await
+            .expect("loop must stop promptly")
+            .unwrap();
+        assert!(h.estimates > 5);
+    }
+
+    #[tokio::test]
+    async fn a_slow_robot_makes_ticks_skip_on_schedule_not_burst() {
+        let mut robot = FakeRobot::default();
+        robot.up.store(true, Ordering::SeqCst);
+        robot.read_delay = Duration::from_millis(25); // 2.5 periods per read
+        let (_tx, rx) = watch::channel(false);
+        let (_p, h) = run_daemon(
+            robot,
+            pipeline(),
+            Sinks::default(),
+            &opts(10, 1000),
+            rx,
+            Default::default(),
+        )
+        .await;
+        // each read spans ~3 due times: about a third of the due times run
+        assert!(h.late_skipped_ticks >= 40, "{h:?}");
+        assert!(h.ticks <= 50, "no burst of replayed ticks: {h:?}");
+        assert!(h.lateness_max_ms.unwrap() < 10.0 + 1.0, "{h:?}");
+    }
+}
