@@ -33,12 +33,7 @@ impl<W: Write> CsvSink<W> {
 
     pub fn write(&mut self, rec: &TickRecord) -> std::io::Result<()> {
         self.line.clear();
-        for (i, cell) in rec.out.csv_fields.iter().enumerate() {
-            if i > 0 {
-                self.line.push(',');
-            }
-            self.line.push_str(cell);
-        }
+        self.line.push_str(&rec.out.csv_row);
         self.line.push('\n');
         self.out.write_all(self.line.as_bytes())?;
         self.out.flush()?;
@@ -83,7 +78,7 @@ mod tests {
                     force_y_n: 0.5,
                     support: "double".into(),
                     walking: false,
-                    csv_fields: vec![format!("{i}"), "-1".into(), "0.5".into()],
+                    csv_row: format!("{i},-1,0.5"),
                 },
             };
             sink.write(&rec).unwrap();
@@ -113,7 +108,7 @@ mod tests {
                 force_y_n: 0.0,
                 support: String::new(),
                 walking: false,
-                csv_fields: vec!["0.5".into()],
+                csv_row: "0.5".into(),
             },
         };
         sink.write(&rec).unwrap();

@@ -7,6 +7,7 @@ pub mod csv_sink;
 pub mod health;
 pub mod histogram;
 pub mod ndjson;
+pub mod observer_pipeline;
 pub mod record;
 pub mod run_loop;
 pub mod schedule;

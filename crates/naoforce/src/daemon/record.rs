@@ -16,9 +16,9 @@ pub struct StepOutput {
     pub support: String,
     /// Walking (true) or standing (false) filter mode.
     pub walking: bool,
-    /// The estimate's CSV row, one cell per column of the pipeline's CSV header (the same
-    /// columns as `naoforce estimate` writes).
-    pub csv_fields: Vec<String>,
+    /// The estimate's CSV row without newline, one cell per column of the pipeline's CSV
+    /// header (the same columns as `naoforce estimate` writes).
+    pub csv_row: String,
 }
 
 /// One published tick.
@@ -58,7 +58,7 @@ impl TickRecord {
         m.insert("walking".into(), Json::Bool(self.out.walking));
         m.insert("rtt_ms".into(), num(self.rtt_ms));
         let mut est = Map::new();
-        for (col, cell) in columns.iter().zip(self.out.csv_fields.iter()) {
+        for (col, cell) in columns.iter().zip(self.out.csv_row.split(',')) {
             est.insert(col.clone(), cell_json(cell));
         }
         m.insert("estimate".into(), Json::Object(est));
@@ -113,14 +113,7 @@ mod tests {
                 force_y_n: 4.0,
                 support: "double".into(),
                 walking: false,
-                csv_fields: vec![
-                    "1.5".into(),
-                    "-3".into(),
-                    "".into(),
-                    "NaN".into(),
-                    "left".into(),
-                    "true".into(),
-                ],
+                csv_row: "1.5,-3,,NaN,left,true".into(),
             },
         }
     }

@@ -619,7 +619,7 @@ mod tests {
                 force_y_n: 0.0,
                 support: "double".into(),
                 walking: false,
-                csv_fields: vec![format!("{time_s}"), format!("{}", x / 1000.0)],
+                csv_row: format!("{time_s},{}", x / 1000.0),
             })
         }
         fn reset(&mut self) {

@@ -342,7 +342,7 @@ mod tests {
                 force_y_n: fy,
                 support: "left".into(),
                 walking: true,
-                csv_fields: vec![],
+                csv_row: String::new(),
             },
         }
     }
