@@ -7,7 +7,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum KinematicsError {
     /// The URDF file could not be read.
-    #[error("failed to read URDF file {path}: {source}")]
+    #[error("failed to read URDF file {path}")]
     Io {
         path: PathBuf,
         #[source]

@@ -23,6 +23,7 @@
 
 pub mod angles;
 pub mod bundled;
+mod diagnose;
 pub mod error;
 pub mod frames;
 pub mod model;

@@ -202,12 +202,13 @@ impl RobotModel {
     ) -> Result<Self, KinematicsError> {
         let robot = urdf_rs::read_from_string(xml).map_err(|e| KinematicsError::Malformed {
             source_name: source_name.to_owned(),
-            message: e
-                .to_string()
-                .lines()
-                .next()
-                .unwrap_or("parse error")
-                .to_owned(),
+            message: crate::diagnose::locate_problem(xml).unwrap_or_else(|| {
+                e.to_string()
+                    .lines()
+                    .next()
+                    .unwrap_or("parse error")
+                    .to_owned()
+            }),
         })?;
         build(&robot, source_name, options)
     }
