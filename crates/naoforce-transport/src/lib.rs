@@ -14,6 +14,7 @@ pub mod capabilities;
 pub mod frame;
 pub mod meta;
 pub mod recording;
+pub mod replay;
 pub mod server;
 pub mod signature;
 pub mod value;

@@ -1,0 +1,890 @@
+//! The sans-IO state machine of one server connection: received messages in, bytes to send
+//! out (appended to a buffer the driver writes).
+//!
+//! # Handshake (what libqi does, made lenient like libqi 2.5)
+//!
+//! * `Call 0.0.8 authenticate({sm})`: the client's capabilities are merged and the Reply is
+//!   our capability map plus `__qi_auth_state = m<I>:3` (Done). No credentials are checked.
+//! * Any other first message: we send our capability map in a Capability message (type 6);
+//!   a message to service 0 is consumed by that (libqi 4 sends no Reply either), a call to
+//!   another service is then processed normally (old clients never authenticate).
+//! * A Capability message from the client is merged at any time.
+//!
+//! # Calls
+//!
+//! The target (service, object) selects an interface (ServiceDirectory, ALMemory, a subscriber
+//! object); the action selects the method by uid. Arguments are decoded with the method's
+//! parameters signature, or from the dynamic (`m`) body when the client set DynamicPayload.
+//! Replies carry the Call's id and address; Errors are `m<s>` texts like libqi's, e.g.
+//! `No such method {2.1.999, id:6}`. Posts run the method and are not answered; a Post to a
+//! signal uid emits the signal. Cancel is ignored: every call is answered before the next
+//! message is read, so there is never anything to cancel.
+
+use super::objects::{self, ServiceInfoForm, action, sd};
+use super::{Outbound, Shared};
+use crate::frame::{Address, Flags, FrameError, Header, Message, MessageType};
+use crate::frame::{begin_message, finish_message};
+use crate::meta::MetaObject;
+use crate::signature::Signature;
+use crate::value::{self, CodecOptions, Dynamic, ObjectRef, Reader, Value, ValueError};
+use bytes::Bytes;
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Service id of the ServiceDirectory.
+pub const SERVICE_DIRECTORY_ID: u32 = 1;
+/// Service id of ALMemory.
+pub const ALMEMORY_ID: u32 = 2;
+/// Object id of a service's main object.
+pub const MAIN_OBJECT: u32 = 1;
+/// Action of `authenticate` on service 0.
+pub const AUTHENTICATE: u32 = 8;
+
+/// One published interface: its metaObject, pre-encoded, and parsed member signatures.
+pub(crate) struct Interface {
+    pub(crate) meta: MetaObject,
+    meta_bytes: Vec<u8>,
+    /// uid → (parameters, return) signatures.
+    methods: HashMap<u32, (Signature, Signature)>,
+}
+
+impl Interface {
+    fn new(meta: MetaObject) -> Self {
+        let meta_bytes = meta.encode().unwrap_or_default();
+        let methods = meta
+            .methods
+            .iter()
+            .filter_map(|m| {
+                let p = Signature::parse(&m.parameters_signature).ok()?;
+                let r = Signature::parse(&m.return_signature).ok()?;
+                Some((m.uid, (p, r)))
+            })
+            .collect();
+        Self {
+            meta,
+            meta_bytes,
+            methods,
+        }
+    }
+
+    fn has_signal(&self, uid: u32) -> bool {
+        self.meta.signal_by_uid(uid).is_some()
+    }
+}
+
+/// The three interfaces the server publishes.
+pub(crate) struct Interfaces {
+    sd: Interface,
+    memory: Interface,
+    subscriber: Interface,
+    service_info: ServiceInfoForm,
+}
+
+impl Interfaces {
+    pub(crate) fn new(service_info: ServiceInfoForm) -> Self {
+        Self {
+            sd: Interface::new(objects::service_directory(service_info)),
+            memory: Interface::new(objects::almemory()),
+            subscriber: Interface::new(objects::subscriber()),
+            service_info,
+        }
+    }
+}
+
+/// Capabilities we advertise: libqi 4.0.3's set (MetaObjectCache off, so the cache encoding
+/// of object references is never in effect).
+const SERVER_CAPABILITIES: &[(&str, bool)] = &[
+    ("ClientServerSocket", true),
+    ("MessageFlags", true),
+    ("MetaObjectCache", false),
+    ("ObjectPtrUID", true),
+    ("RelativeEndpointURI", true),
+    ("RemoteCancelableCalls", true),
+];
+
+/// Which of our capabilities the peer shares.
+#[derive(Clone, Copy, Debug, Default)]
+struct PeerCaps {
+    object_ptr_uid: bool,
+    relative_endpoint_uri: bool,
+    message_flags: bool,
+}
+
+/// What a call's handler produced.
+enum Outcome {
+    /// Reply with this value (encoded with the method's return signature).
+    Value(Value),
+    /// Reply with these pre-encoded bytes.
+    Raw(Vec<u8>),
+    /// Error reply with this text.
+    Error(String),
+}
+
+fn err(text: impl Into<String>) -> Outcome {
+    Outcome::Error(text.into())
+}
+
+/// The target of a message.
+#[derive(Clone, Debug)]
+enum Target {
+    Directory,
+    Memory,
+    Subscriber,
+}
+
+/// One connection's protocol state.
+pub struct Session {
+    shared: Arc<Shared>,
+    conn: u64,
+    endpoint: String,
+    ready: bool,
+    caps: PeerCaps,
+    codec: CodecOptions,
+}
+
+/// Appends an `m<s>` error body.
+fn put_error_body(out: &mut Vec<u8>, text: &str) {
+    let _ = value::put_bytes(out, b"s");
+    let _ = value::put_bytes(out, text.as_bytes());
+}
+
+fn text_of(e: &ValueError) -> String {
+    match e {
+        // libqi's wording for a body shorter than its signature.
+        ValueError::UnexpectedEnd { .. } | ValueError::CountTooLarge { .. } => {
+            "ISerialization error Status Read Past End".to_string()
+        }
+        other => format!("cannot decode the arguments: {other}"),
+    }
+}
+
+/// Argument helpers: see through dynamics, report what was wrong.
+fn arg(args: &[Value], i: usize) -> Result<&Value, String> {
+    args.get(i)
+        .ok_or_else(|| format!("missing argument {}", i + 1))
+}
+
+fn arg_str<'a>(
+    args: &'a [Value],
+    i: usize,
+    what: &str,
+) -> Result<std::borrow::Cow<'a, str>, String> {
+    match arg(args, i)?.unwrapped() {
+        Value::String(s) => Ok(String::from_utf8_lossy(s)),
+        other => Err(format!("{what}: expected a string, got {}", other.kind())),
+    }
+}
+
+fn arg_u32(args: &[Value], i: usize) -> Result<u32, String> {
+    let v = arg(args, i)?;
+    v.as_i64()
+        .and_then(|x| u32::try_from(x).ok())
+        .ok_or_else(|| format!("argument {}: expected an unsigned 32-bit integer", i + 1))
+}
+
+fn arg_u64(args: &[Value], i: usize) -> Result<u64, String> {
+    match arg(args, i)?.unwrapped() {
+        Value::UInt64(x) => Ok(*x),
+        other => other
+            .as_i64()
+            .and_then(|x| u64::try_from(x).ok())
+            .ok_or_else(|| format!("argument {}: expected an unsigned 64-bit integer", i + 1)),
+    }
+}
+
+/// The stored form of a value a client wrote: without the outer dynamic.
+fn stored(v: &Value) -> Value {
+    match v {
+        Value::Dynamic(d) => d.value.clone(),
+        other => other.clone(),
+    }
+}
+
+fn void_dynamic() -> Value {
+    Value::Dynamic(Box::new(Dynamic {
+        signature: Some(Signature::Void),
+        value: Value::Void,
+    }))
+}
+
+fn list_of_strings(items: impl IntoIterator<Item = String>) -> Value {
+    Value::List(
+        items
+            .into_iter()
+            .map(|s| Value::String(s.into_bytes()))
+            .collect(),
+    )
+}
+
+/// ALMemory's name for the type of a value (`getType`).
+fn type_name(v: &Value) -> &'static str {
+    match v.unwrapped() {
+        Value::Float(_) | Value::Double(_) => "Float",
+        Value::Bool(_)
+        | Value::Int8(_)
+        | Value::UInt8(_)
+        | Value::Int16(_)
+        | Value::UInt16(_)
+        | Value::Int32(_)
+        | Value::UInt32(_)
+        | Value::Int64(_)
+        | Value::UInt64(_) => "Int",
+        Value::String(_) => "String",
+        Value::Raw(_) => "Binary",
+        Value::List(_) | Value::Tuple(_) | Value::Map(_) => "Array",
+        _ => "Invalid",
+    }
+}
+
+impl Session {
+    pub(crate) fn new(shared: Arc<Shared>, conn: u64, endpoint: String) -> Self {
+        Self {
+            shared,
+            conn,
+            endpoint,
+            ready: false,
+            caps: PeerCaps::default(),
+            codec: CodecOptions {
+                object_ptr_uid: false,
+                ..CodecOptions::default()
+            },
+        }
+    }
+
+    /// Handles one received message, appending what to send to `out`.
+    pub fn on_message(&mut self, msg: &Message, out: &mut Vec<u8>) {
+        let h = &msg.header;
+        match h.ty {
+            MessageType::Capability => {
+                self.merge_capabilities(&msg.payload);
+            }
+            MessageType::Call | MessageType::Post if h.address.service == 0 => {
+                if h.ty == MessageType::Call && h.address.action == AUTHENTICATE {
+                    // authenticate (service 0, action 8)
+                    self.authenticate(h, &msg.payload, out);
+                } else if !self.ready {
+                    // libqi 4: a non-authenticate service-0 message unlocks the connection
+                    // and is answered by our capabilities, not by a Reply.
+                    self.send_capabilities(out);
+                } else if h.ty == MessageType::Call {
+                    self.error(h, &no_such_method(h), out);
+                }
+            }
+            MessageType::Call | MessageType::Post => {
+                if !self.ready {
+                    // Lenient (libqi 2.5): announce our capabilities, then serve the call.
+                    self.send_capabilities(out);
+                }
+                self.call(h, &msg.payload, out);
+            }
+            // Every call is answered before the next message is read: nothing to cancel.
+            MessageType::Cancel => {}
+            // We never call the client; stray answers and events are ignored.
+            _ => {
+                tracing::trace!(ty = %h.ty, "ignored message");
+            }
+        }
+    }
+
+    /// A non-fatal framing error (header version ≠ 0): answer a Call with libqi's Error.
+    pub fn on_frame_error(&mut self, e: &FrameError, out: &mut Vec<u8>) {
+        if let FrameError::UnsupportedVersion { header } = e
+            && header.ty == MessageType::Call
+        {
+            let text = format!(
+                "Cannot negotiate QiMessaging connection: remote end doesn't support binary protocol v{}",
+                header.version
+            );
+            self.error(header, &text, out);
+        }
+    }
+
+    pub(crate) fn on_outbound(&mut self, ev: Outbound, out: &mut Vec<u8>) {
+        match ev {
+            Outbound::Event { address, payload } => {
+                let id = self.shared.next_message_id();
+                let h = Header::new(id, MessageType::Event, address);
+                let _ = crate::frame::encode_message(out, &h, &payload);
+            }
+        }
+    }
+
+    // ----- handshake -------------------------------------------------------------------
+
+    fn merge_capabilities(&mut self, payload: &[u8]) -> bool {
+        let sig = Signature::map(Signature::String, Signature::Dynamic);
+        let Ok(Value::Map(entries)) = value::decode(&sig, payload, &self.codec) else {
+            return false;
+        };
+        for (k, v) in &entries {
+            let on = v.as_bool().unwrap_or(false);
+            match k.as_str() {
+                Some("ObjectPtrUID") => self.caps.object_ptr_uid = on,
+                Some("RelativeEndpointURI") => self.caps.relative_endpoint_uri = on,
+                Some("MessageFlags") => self.caps.message_flags = on,
+                _ => {}
+            }
+        }
+        self.codec.object_ptr_uid = self.caps.object_ptr_uid;
+        true
+    }
+
+    fn capability_map(with_auth_state: bool) -> Value {
+        let mut entries: Vec<(Value, Value)> = SERVER_CAPABILITIES
+            .iter()
+            .map(|&(k, on)| (Value::string(k), Value::dynamic(Value::Bool(on))))
+            .collect();
+        if with_auth_state {
+            entries.push((
+                Value::string("__qi_auth_state"),
+                Value::dynamic(Value::UInt32(3)),
+            ));
+        }
+        Value::Map(entries)
+    }
+
+    fn put_capabilities(&self, out: &mut Vec<u8>, with_auth_state: bool) {
+        let sig = Signature::map(Signature::String, Signature::Dynamic);
+        let _ = value::encode(
+            &sig,
+            &Self::capability_map(with_auth_state),
+            out,
+            &self.codec,
+        );
+    }
+
+    fn send_capabilities(&mut self, out: &mut Vec<u8>) {
+        let id = self.shared.next_message_id();
+        let h = Header::new(id, MessageType::Capability, Address::new(0, 0, 0));
+        let start = begin_message(out, &h);
+        self.put_capabilities(out, false);
+        let _ = finish_message(out, start);
+        self.ready = true;
+    }
+
+    fn authenticate(&mut self, h: &Header, payload: &[u8], out: &mut Vec<u8>) {
+        if !self.merge_capabilities(payload) {
+            self.error(
+                h,
+                "Authentication failed: cannot decode the capability map",
+                out,
+            );
+            return;
+        }
+        self.ready = true;
+        let start = begin_message(out, &answer(h, MessageType::Reply));
+        self.put_capabilities(out, true);
+        let _ = finish_message(out, start);
+    }
+
+    // ----- calls -------------------------------------------------------------------------
+
+    fn error(&self, call: &Header, text: &str, out: &mut Vec<u8>) {
+        let start = begin_message(out, &answer(call, MessageType::Error));
+        put_error_body(out, text);
+        let _ = finish_message(out, start);
+    }
+
+    fn target(&self, a: Address) -> Option<Target> {
+        match (a.service, a.object) {
+            (SERVICE_DIRECTORY_ID, MAIN_OBJECT) => Some(Target::Directory),
+            (ALMEMORY_ID, MAIN_OBJECT) => Some(Target::Memory),
+            (ALMEMORY_ID, obj) => self.shared.subscriber_key(obj).map(|_| Target::Subscriber),
+            _ => None,
+        }
+    }
+
+    fn call(&mut self, h: &Header, payload: &[u8], out: &mut Vec<u8>) {
+        let is_call = h.ty == MessageType::Call;
+        let Some(target) = self.target(h.address) else {
+            if is_call {
+                let a = h.address;
+                let text = format!(
+                    "No such object {{{}.{}.{}, id:{}}}",
+                    a.service, a.object, a.action, h.id
+                );
+                self.error(h, &text, out);
+            }
+            return;
+        };
+        let shared = Arc::clone(&self.shared);
+        let iface = match target {
+            Target::Directory => &shared.interfaces.sd,
+            Target::Memory => &shared.interfaces.memory,
+            Target::Subscriber => &shared.interfaces.subscriber,
+        };
+        let uid = h.address.action;
+        let Some((params, ret)) = iface.methods.get(&uid) else {
+            if !is_call && iface.has_signal(uid) {
+                // Post to a signal: emit it to every subscriber (the poster included).
+                self.emit_posted(h, payload);
+            } else if is_call {
+                self.error(h, &no_such_method(h), out);
+            }
+            return;
+        };
+        let args = match self.decode_args(h, payload, params) {
+            Ok(a) => a,
+            Err(text) => {
+                if is_call {
+                    self.error(h, &text, out);
+                }
+                return;
+            }
+        };
+        let outcome = match self.standard(iface, h, uid, &args) {
+            Some(o) => o,
+            None => match target {
+                Target::Directory => self.directory(uid, &args),
+                Target::Memory => self.memory(uid, &args),
+                Target::Subscriber => err(no_such_method(h)),
+            },
+        };
+        if !is_call {
+            if let Outcome::Error(text) = outcome {
+                tracing::debug!(uid, "posted call failed: {text}");
+            }
+            return;
+        }
+        let dynamic_reply = h.flags.contains(Flags::RETURN_TYPE);
+        match outcome {
+            Outcome::Error(text) => self.error(h, &text, out),
+            Outcome::Raw(bytes) => {
+                let _ = crate::frame::encode_message(out, &answer(h, MessageType::Reply), &bytes);
+            }
+            Outcome::Value(v) => {
+                let mut reply = answer(h, MessageType::Reply);
+                let sig = if dynamic_reply {
+                    reply = reply.with_flags(Flags::DYNAMIC_PAYLOAD);
+                    &Signature::Dynamic
+                } else {
+                    ret
+                };
+                let start = begin_message(out, &reply);
+                match value::encode(sig, &v, out, &self.codec) {
+                    Ok(()) => {
+                        let _ = finish_message(out, start);
+                    }
+                    Err(e) => {
+                        out.truncate(start);
+                        self.error(h, &format!("cannot encode the reply: {e}"), out);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Decodes the argument tuple (honouring DynamicPayload and ReturnType).
+    fn decode_args(
+        &self,
+        h: &Header,
+        payload: &[u8],
+        params: &Signature,
+    ) -> Result<Vec<Value>, String> {
+        let mut r = Reader::new(payload);
+        let v = if h.flags.contains(Flags::DYNAMIC_PAYLOAD) {
+            match value::decode_from(&Signature::Dynamic, &mut r, &self.codec) {
+                Ok(Value::Dynamic(d)) => d.value,
+                Ok(other) => other,
+                Err(e) => return Err(text_of(&e)),
+            }
+        } else {
+            value::decode_from(params, &mut r, &self.codec).map_err(|e| text_of(&e))?
+        };
+        // With ReturnType, a string (the wanted return signature) follows; we answer with a
+        // dynamic, which any wanted type converts from.
+        let items = match v {
+            Value::Tuple(items) => items,
+            Value::Void => Vec::new(),
+            other => vec![other],
+        };
+        let want = match params {
+            Signature::Tuple { elements, .. } => elements.len(),
+            _ => 1,
+        };
+        if items.len() != want {
+            return Err(format!(
+                "wrong number of arguments: expected {want}, got {}",
+                items.len()
+            ));
+        }
+        Ok(items)
+    }
+
+    fn emit_posted(&self, h: &Header, payload: &[u8]) {
+        let payload = if h.flags.contains(Flags::DYNAMIC_PAYLOAD) {
+            // Re-encode the dynamic's content as the signal's parameters.
+            let Ok(Value::Dynamic(d)) = value::decode(&Signature::Dynamic, payload, &self.codec)
+            else {
+                return;
+            };
+            let items = match d.value {
+                Value::Tuple(items) => items,
+                other => vec![other],
+            };
+            let mut buf = Vec::new();
+            for it in &items {
+                if value::encode(&Signature::Dynamic, it, &mut buf, &self.codec).is_err() {
+                    return;
+                }
+            }
+            Bytes::from(buf)
+        } else {
+            Bytes::copy_from_slice(payload)
+        };
+        self.shared.emit(h.address, payload);
+    }
+
+    /// Members every object has (uids 0–8, 80–85). `None` = not a standard member.
+    fn standard(&self, iface: &Interface, h: &Header, uid: u32, args: &[Value]) -> Option<Outcome> {
+        let o = match uid {
+            action::REGISTER_EVENT | action::REGISTER_EVENT_WITH_SIGNATURE => {
+                let parsed = (|| -> Result<(u32, u64), String> {
+                    Ok((arg_u32(args, 1)?, arg_u64(args, 2)?))
+                })();
+                match parsed {
+                    Err(e) => err(e),
+                    Ok((signal, client_link)) => {
+                        if !iface.has_signal(signal) {
+                            err(format!(
+                                "Cannot find signal {} on object {}.{}",
+                                signal, h.address.service, h.address.object
+                            ))
+                        } else {
+                            let address = Address::new(h.address.service, h.address.object, signal);
+                            let link = self.shared.register_link(self.conn, address, client_link);
+                            Outcome::Value(Value::UInt64(link))
+                        }
+                    }
+                }
+            }
+            action::UNREGISTER_EVENT => match (arg_u32(args, 1), arg_u64(args, 2)) {
+                (Ok(signal), Ok(client_link)) => {
+                    let address = Address::new(h.address.service, h.address.object, signal);
+                    self.shared.unregister_link(self.conn, address, client_link);
+                    Outcome::Value(Value::Void)
+                }
+                (Err(e), _) | (_, Err(e)) => err(e),
+            },
+            action::META_OBJECT => Outcome::Raw(iface.meta_bytes.clone()),
+            // Subscriber objects are shared per key and live as long as the server.
+            action::TERMINATE => Outcome::Value(Value::Void),
+            action::PROPERTY | action::SET_PROPERTY => err("No such property"),
+            action::PROPERTIES => Outcome::Value(Value::List(Vec::new())),
+            action::IS_STATS_ENABLED | action::IS_TRACE_ENABLED => {
+                Outcome::Value(Value::Bool(false))
+            }
+            action::ENABLE_STATS | action::CLEAR_STATS | action::ENABLE_TRACE => {
+                Outcome::Value(Value::Void)
+            }
+            action::STATS => Outcome::Value(Value::Map(Vec::new())),
+            _ => return None,
+        };
+        Some(o)
+    }
+
+    // ----- ServiceDirectory ----------------------------------------------------------------
+
+    fn endpoints(&self, _service: &str) -> Vec<String> {
+        let mut v = Vec::with_capacity(3);
+        if self.caps.relative_endpoint_uri {
+            v.push("qi:ServiceDirectory".to_string());
+            v.push("qi:ALMemory".to_string());
+        }
+        v.push(self.endpoint.clone());
+        v
+    }
+
+    fn service_info(&self, name: &str, id: u32) -> Value {
+        let sh = &self.shared;
+        let mut fields = vec![
+            Value::string(name),
+            Value::UInt32(id),
+            Value::string(sh.machine_id.as_str()),
+            Value::UInt32(sh.process_id),
+            list_of_strings(self.endpoints(name)),
+            Value::string(if id == SERVICE_DIRECTORY_ID {
+                "0"
+            } else {
+                sh.session_id.as_str()
+            }),
+        ];
+        if sh.interfaces.service_info == ServiceInfoForm::Libqi4 {
+            let uid = if id == SERVICE_DIRECTORY_ID {
+                Vec::new()
+            } else {
+                sh.object_uid(id, MAIN_OBJECT).to_vec()
+            };
+            fields.push(Value::String(uid));
+        }
+        Value::Tuple(fields)
+    }
+
+    fn directory(&self, uid: u32, args: &[Value]) -> Outcome {
+        match uid {
+            sd::SERVICE => match arg_str(args, 0, "service") {
+                Err(e) => err(e),
+                Ok(name) => match name.as_ref() {
+                    "ServiceDirectory" => {
+                        Outcome::Value(self.service_info("ServiceDirectory", SERVICE_DIRECTORY_ID))
+                    }
+                    "ALMemory" => Outcome::Value(self.service_info("ALMemory", ALMEMORY_ID)),
+                    other => err(format!("Cannot find service '{other}' in index")),
+                },
+            },
+            sd::SERVICES => Outcome::Value(Value::List(vec![
+                self.service_info("ServiceDirectory", SERVICE_DIRECTORY_ID),
+                self.service_info("ALMemory", ALMEMORY_ID),
+            ])),
+            sd::MACHINE_ID => Outcome::Value(Value::string(self.shared.machine_id.as_str())),
+            sd::REGISTER_SERVICE
+            | sd::UNREGISTER_SERVICE
+            | sd::SERVICE_READY
+            | sd::UPDATE_SERVICE_INFO
+            | sd::SOCKET_OF_SERVICE => err(
+                "this ServiceDirectory (naoforce replay) does not host services of other processes",
+            ),
+            _ => err(format!("No such method {{1.1.{uid}}}")),
+        }
+    }
+
+    // ----- ALMemory ------------------------------------------------------------------------
+
+    fn notify(&self, key: &str, value: &Value) {
+        let Some(object) = self.shared.existing_subscriber(key) else {
+            return;
+        };
+        let mut buf = Vec::with_capacity(32);
+        if value::encode(&Signature::Dynamic, value, &mut buf, &self.codec).is_ok() {
+            self.shared.emit(
+                Address::new(ALMEMORY_ID, object, objects::SUBSCRIBER_SIGNAL),
+                Bytes::from(buf),
+            );
+        }
+    }
+
+    fn write_key(&self, key: &str, value: Value) {
+        self.notify(key, &value);
+        self.shared.backend.insert(key, value);
+    }
+
+    fn memory(&self, uid: u32, args: &[Value]) -> Outcome {
+        let backend = &self.shared.backend;
+        let now = Instant::now();
+        match uid {
+            129 => {
+                // getListData::(m) -> m
+                let Ok(keys_v) = arg(args, 0) else {
+                    return err("getListData: missing argument");
+                };
+                let Some(items) = keys_v.as_list() else {
+                    return err(format!(
+                        "ALMemory::getListData: expected a list of keys, got {}",
+                        keys_v.unwrapped().kind()
+                    ));
+                };
+                let mut owned: Vec<std::borrow::Cow<'_, str>> = Vec::with_capacity(items.len());
+                for it in items {
+                    match it.unwrapped() {
+                        Value::String(s) => owned.push(String::from_utf8_lossy(s)),
+                        other => {
+                            return err(format!(
+                                "ALMemory::getListData: keys must be strings, got {}",
+                                other.kind()
+                            ));
+                        }
+                    }
+                }
+                let keys: Vec<&str> = owned.iter().map(|c| c.as_ref()).collect();
+                let mut values = Vec::with_capacity(keys.len());
+                backend.get_list(&keys, now, &mut values);
+                Outcome::Value(Value::List(
+                    values
+                        .into_iter()
+                        .map(|v| match v {
+                            Some(v) => Value::dynamic(v),
+                            None => void_dynamic(),
+                        })
+                        .collect(),
+                ))
+            }
+            116 | 117 | 123 => match arg_str(args, 0, "ALMemory::getData") {
+                Err(e) => err(e),
+                Ok(key) => match backend.get(&key, now) {
+                    Some(v) => Outcome::Value(Value::dynamic(v)),
+                    None => err(format!("ALMemory::getData: key not found: {key}")),
+                },
+            },
+            133..=136 => match arg_str(args, 0, "ALMemory::insertData") {
+                Err(e) => err(e),
+                Ok(key) => match arg(args, 1) {
+                    Err(e) => err(e),
+                    Ok(v) => {
+                        self.write_key(&key, stored(v));
+                        Outcome::Value(Value::Void)
+                    }
+                },
+            },
+            137 => {
+                // insertListData::(m): [[key, value], ...]
+                let Ok(list) = arg(args, 0) else {
+                    return err("insertListData: missing argument");
+                };
+                let Some(pairs) = list.as_list() else {
+                    return err(format!(
+                        "ALMemory::insertListData: expected a list of [key, value] pairs, got {}",
+                        list.unwrapped().kind()
+                    ));
+                };
+                let mut parsed = Vec::with_capacity(pairs.len());
+                for p in pairs {
+                    match p.as_list() {
+                        Some([k, v]) => match k.unwrapped() {
+                            Value::String(s) => {
+                                parsed.push((String::from_utf8_lossy(s).into_owned(), stored(v)))
+                            }
+                            other => {
+                                return err(format!(
+                                    "ALMemory::insertListData: a key must be a string, got {}",
+                                    other.kind()
+                                ));
+                            }
+                        },
+                        _ => {
+                            return err(
+                                "ALMemory::insertListData: every element must be a [key, value] pair",
+                            );
+                        }
+                    }
+                }
+                for (k, v) in parsed {
+                    self.write_key(&k, v);
+                }
+                Outcome::Value(Value::Void)
+            }
+            138 | 139 => match (arg_str(args, 0, "ALMemory::raiseEvent"), arg(args, 1)) {
+                (Ok(key), Ok(v)) => {
+                    self.write_key(&key, stored(v));
+                    Outcome::Value(Value::Void)
+                }
+                (Err(e), _) | (_, Err(e)) => err(e),
+            },
+            118 => match arg_str(args, 0, "ALMemory::subscriber") {
+                Err(e) => err(e),
+                Ok(key) => {
+                    let object = self.shared.subscriber_object(&key);
+                    Outcome::Value(Value::Object(Box::new(ObjectRef {
+                        meta_object: Some(self.shared.interfaces.subscriber.meta.clone()),
+                        cache: None,
+                        service: ALMEMORY_ID,
+                        object,
+                        uid: Some(self.shared.object_uid(ALMEMORY_ID, object)),
+                    })))
+                }
+            },
+            122 => Outcome::Value(list_of_strings(backend.key_names())),
+            121 => match arg_str(args, 0, "ALMemory::getDataList") {
+                Err(e) => err(e),
+                Ok(f) => Outcome::Value(list_of_strings(
+                    backend
+                        .key_names()
+                        .into_iter()
+                        .filter(|k| k.contains(f.as_ref())),
+                )),
+            },
+            132 => match arg_str(args, 0, "ALMemory::getType") {
+                Err(e) => err(e),
+                Ok(key) => match backend.get(&key, now) {
+                    Some(v) => Outcome::Value(Value::string(type_name(&v))),
+                    None => err(format!("ALMemory::getType: key not found: {key}")),
+                },
+            },
+            119 => match arg_str(args, 0, "ALMemory::getTimestamp") {
+                Err(e) => err(e),
+                Ok(key) => match backend.get(&key, now) {
+                    None => err(format!("ALMemory::getTimestamp: key not found: {key}")),
+                    Some(v) => {
+                        let t = std::time::SystemTime::now()
+                            .duration_since(std::time::UNIX_EPOCH)
+                            .unwrap_or_default();
+                        Outcome::Value(Value::List(vec![
+                            Value::dynamic(v),
+                            Value::dynamic(Value::Int32(t.as_secs() as i32)),
+                            Value::dynamic(Value::Int32(t.subsec_micros() as i32)),
+                        ]))
+                    }
+                },
+            },
+            114 | 115 => match arg_str(args, 0, "ALMemory::declareEvent") {
+                Err(e) => err(e),
+                Ok(key) => {
+                    self.shared.declare_event(&key);
+                    Outcome::Value(Value::Void)
+                }
+            },
+            141 | 142 => match arg_str(args, 0, "ALMemory::removeEvent") {
+                Err(e) => err(e),
+                Ok(key) => {
+                    self.shared.remove_event(&key);
+                    Outcome::Value(Value::Void)
+                }
+            },
+            140 => match arg_str(args, 0, "ALMemory::removeData") {
+                Err(e) => err(e),
+                Ok(key) => {
+                    backend.remove(&key);
+                    Outcome::Value(Value::Void)
+                }
+            },
+            127 => Outcome::Value(list_of_strings(self.shared.event_list())),
+            120 | 154 => Outcome::Value(Value::dynamic(Value::List(Vec::new()))),
+            128 | 130 | 131 => Outcome::Value(Value::List(Vec::new())),
+            // ALModule part
+            103 => Outcome::Value(Value::string(concat!(
+                "2.8.0 (naoforce replay ",
+                env!("CARGO_PKG_VERSION"),
+                ")"
+            ))),
+            104 => Outcome::Value(Value::Bool(true)),
+            105 => {
+                let mut names: Vec<String> = objects::ALMEMORY_METHODS
+                    .iter()
+                    .map(|m| m.1.to_string())
+                    .collect();
+                names.dedup();
+                Outcome::Value(list_of_strings(names))
+            }
+            106 | 107 => Outcome::Value(Value::dynamic(Value::string(""))),
+            108 => Outcome::Value(Value::Bool(true)),
+            110 => Outcome::Value(Value::Bool(false)),
+            112 => Outcome::Value(Value::string("NAOqi")),
+            113 => Outcome::Value(Value::string("")),
+            100 | 109 | 111 | 146 | 147 | 148 | 149 | 153 | 155 | 156 => {
+                Outcome::Value(Value::Void)
+            }
+            124..=126 => {
+                err("ALMemory: raw data pointers are only available inside the NAOqi process")
+            }
+            143..=145 => err(
+                "ALMemory::subscribeToEvent needs a NAOqi module to call back; use subscriber(key).signal",
+            ),
+            _ => err(format!(
+                "ALMemory: method {uid} is not supported by the replay server"
+            )),
+        }
+    }
+}
+
+/// The header of a Reply/Error to `call`: same id and address.
+fn answer(call: &Header, ty: MessageType) -> Header {
+    Header::new(call.id, ty, call.address)
+}
+
+fn no_such_method(h: &Header) -> String {
+    let a = h.address;
+    format!(
+        "No such method {{{}.{}.{}, id:{}}}",
+        a.service, a.object, a.action, h.id
+    )
+}
