@@ -108,6 +108,10 @@ impl Source {
 enum Motion {
     /// child = parent · origin
     Fixed,
+    /// child = parent · Trans(origin) · Rot(±x/±y/±z, q): no origin rotation and an
+    /// axis along a coordinate axis (every NAO joint but HipYawPitch). `axis` 0/1/2,
+    /// `sign` ±1.
+    RevoluteAligned { source: Source, axis: u8, sign: f64 },
     /// child = parent · origin · Rot(axis, q); the origin rotation times
     /// `I + sin q·K + (1 − cos q)·K²` is precomputed as `a + sin q·b + (1 − cos q)·c`.
     Revolute {
@@ -163,6 +167,23 @@ pub struct RobotModel {
 
 fn finite3(v: &[f64; 3]) -> bool {
     v.iter().all(|x| x.is_finite())
+}
+
+/// `Some((index, sign))` when the unit vector `a` is exactly ±x, ±y or ±z.
+fn aligned_axis(a: &Vector3<f64>) -> Option<(u8, f64)> {
+    let v = [a.x, a.y, a.z];
+    let mut found = None;
+    for (i, &c) in v.iter().enumerate() {
+        if c == 0.0 {
+            continue;
+        }
+        if (c == 1.0 || c == -1.0) && found.is_none() {
+            found = Some((i as u8, c));
+        } else {
+            return None;
+        }
+    }
+    found
 }
 
 fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
@@ -327,6 +348,33 @@ impl RobotModel {
             let parent = stack.get(op.parent_slot).copied().unwrap_or(Xf::IDENTITY);
             let child = match op.motion {
                 Motion::Fixed => parent.then_child(&op.origin_r, &op.origin_p),
+                Motion::RevoluteAligned { source, axis, sign } => {
+                    let (sin, cos) = source.value(q).sin_cos();
+                    let s = sin * sign;
+                    let r = &parent.r;
+                    let (c0, c1, c2) = (r.column(0), r.column(1), r.column(2));
+                    let rot = match axis {
+                        0 => Matrix3::from_columns(&[
+                            c0.into_owned(),
+                            c1 * cos + c2 * s,
+                            c2 * cos - c1 * s,
+                        ]),
+                        1 => Matrix3::from_columns(&[
+                            c0 * cos - c2 * s,
+                            c1.into_owned(),
+                            c0 * s + c2 * cos,
+                        ]),
+                        _ => Matrix3::from_columns(&[
+                            c0 * cos + c1 * s,
+                            c1 * cos - c0 * s,
+                            c2.into_owned(),
+                        ]),
+                    };
+                    Xf {
+                        r: rot,
+                        p: parent.p + parent.r * op.origin_p,
+                    }
+                }
                 Motion::Revolute { source, b, c } => {
                     let (s, cos) = source.value(q).sin_cos();
                     let m = op.origin_r + b * s + c * (1.0 - cos);
@@ -785,6 +833,10 @@ fn build(
                     source,
                     axis_in_parent: origin_r * a,
                 }
+            } else if let (true, Some((axis, sign))) =
+                (origin_r == Matrix3::identity(), aligned_axis(&a))
+            {
+                Motion::RevoluteAligned { source, axis, sign }
             } else {
                 let k = skew(&a);
                 Motion::Revolute {
