@@ -8,9 +8,14 @@
 //! - [`meta`]: MetaObject and method lookup;
 //! - [`capabilities`]: capability maps (authenticate / Capability messages).
 //!
+//! On top: [`client`] (tokio, one I/O driver task per connection) and [`almemory`].
+//!
 //! See `docs/protocol.md` for the wire format and the handshake.
 
+pub mod almemory;
 pub mod capabilities;
+pub mod client;
+pub mod error;
 pub mod frame;
 pub mod meta;
 pub mod recording;
@@ -19,7 +24,10 @@ pub mod server;
 pub mod signature;
 pub mod value;
 
+pub use almemory::AlMemory;
 pub use capabilities::CapabilityMap;
+pub use client::{Client, ClientOptions, RemoteObject};
+pub use error::TransportError;
 pub use frame::{Address, Flags, FrameDecoder, FrameError, Header, Message, MessageType};
 pub use meta::{MetaMethod, MetaObject, MetaProperty, MetaSignal};
 pub use signature::Signature;

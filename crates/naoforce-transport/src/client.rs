@@ -1,0 +1,897 @@
+//! The tokio qi client: one I/O driver task per connection, calls multiplexed
+//! by message id.
+//!
+//! ```text
+//!  callers ──(encoded Call bytes)──► mpsc ──► driver task ──► socket (write half)
+//!     ▲                                         │
+//!     └──── oneshot per pending id ◄── FrameDecoder ◄── socket (read half)
+//! ```
+//!
+//! The driver is the only code touching the stream: it writes queued
+//! messages (coalescing them into one write when several are waiting), reads
+//! into the [`FrameDecoder`] buffer, and routes Reply/Error/Canceled by id to
+//! the waiting caller. When the stream ends or breaks, every pending call fails
+//! at once with the reason, and later calls fail immediately.
+//!
+//! Connection set-up mirrors libqi 4.0.3 (captures 01/02): `authenticate` with
+//! the capability map, ServiceDirectory `metaObject`, `registerEvent` on
+//! serviceAdded/serviceRemoved, `machineId`.
+
+use crate::capabilities::{self, CapabilityMap};
+use crate::error::TransportError;
+use crate::frame::{
+    Address, DEFAULT_MAX_BODY, FrameDecoder, FrameError, Header, Message, MessageType,
+    begin_message, finish_message,
+};
+use crate::meta::{MetaMethod, MetaObject};
+use crate::signature::Signature;
+use crate::value::{self, CodecOptions, Reader, Value};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::sync::{mpsc, oneshot};
+
+/// Default qi messaging port.
+pub const DEFAULT_PORT: u16 = 9559;
+
+/// Service id of the ServiceDirectory.
+pub const SERVICE_DIRECTORY: u32 = 1;
+/// Object id of a service's main object.
+pub const MAIN_OBJECT: u32 = 1;
+/// Action `metaObject`.
+pub const ACTION_META_OBJECT: u32 = 2;
+/// Action `registerEvent`.
+pub const ACTION_REGISTER_EVENT: u32 = 0;
+/// Action `authenticate` on service 0.
+pub const ACTION_AUTHENTICATE: u32 = 8;
+
+/// Client settings.
+#[derive(Clone, Debug)]
+pub struct ClientOptions {
+    /// Per-call timeout.
+    pub call_timeout: Duration,
+    /// Timeout for TCP connect plus the qi handshake.
+    pub connect_timeout: Duration,
+    /// Largest message body accepted from the peer.
+    pub max_body: usize,
+    /// Capability map sent in `authenticate` (default: the libqi 4.0.3 client map).
+    pub capabilities: CapabilityMap,
+    /// Extra `auth_*` entries (e.g. `auth_user`, `auth_token`) for robots that enforce authentication.
+    pub credentials: Vec<(String, String)>,
+}
+
+impl Default for ClientOptions {
+    fn default() -> Self {
+        Self {
+            call_timeout: Duration::from_secs(5),
+            connect_timeout: Duration::from_secs(5),
+            max_body: DEFAULT_MAX_BODY,
+            capabilities: CapabilityMap::libqi_client(),
+            credentials: Vec::new(),
+        }
+    }
+}
+
+type Answer = Result<Message, TransportError>;
+
+#[derive(Clone, Debug)]
+enum CloseReason {
+    PeerClosed { mid_message: usize },
+    Io(String),
+    Frame(FrameError),
+    ClientDropped,
+}
+
+impl CloseReason {
+    fn to_error(&self) -> TransportError {
+        match self {
+            Self::PeerClosed { mid_message: 0 } => TransportError::Disconnected {
+                reason: "connection closed by the peer".into(),
+            },
+            Self::PeerClosed { mid_message } => TransportError::Disconnected {
+                reason: format!(
+                    "connection closed by the peer in the middle of a message ({mid_message} bytes of it received)"
+                ),
+            },
+            Self::Io(e) => TransportError::Disconnected { reason: e.clone() },
+            Self::Frame(e) => TransportError::Frame(e.clone()),
+            Self::ClientDropped => TransportError::Disconnected {
+                reason: "client closed".into(),
+            },
+        }
+    }
+}
+
+#[derive(Default)]
+struct Pending {
+    calls: HashMap<u32, oneshot::Sender<Answer>>,
+    closed: Option<CloseReason>,
+}
+
+struct Shared {
+    pending: Mutex<Pending>,
+    remote_caps: Mutex<CapabilityMap>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl Shared {
+    fn close(&self, reason: CloseReason) {
+        let calls = {
+            let mut p = lock(&self.pending);
+            if p.closed.is_none() {
+                p.closed = Some(reason.clone());
+            }
+            std::mem::take(&mut p.calls)
+        };
+        for (_, tx) in calls {
+            let _ = tx.send(Err(reason.to_error()));
+        }
+    }
+}
+
+struct Inner {
+    tx: mpsc::UnboundedSender<Vec<u8>>,
+    shared: Arc<Shared>,
+    next_id: AtomicU32,
+    opts: ClientOptions,
+    codec: Mutex<CodecOptions>,
+    url: String,
+    machine_id: Mutex<String>,
+    sd_meta: Mutex<Arc<MetaObject>>,
+}
+
+/// A connection to a qi endpoint (a NAO, a libqi session, a replay server).
+/// Cheap to clone; the connection closes when the last clone (and every
+/// [`RemoteObject`] made from it) is dropped.
+#[derive(Clone)]
+pub struct Client {
+    inner: Arc<Inner>,
+}
+
+impl std::fmt::Debug for Client {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Client")
+            .field("url", &self.inner.url)
+            .finish()
+    }
+}
+
+/// Parses `tcp://HOST[:PORT]` into host and port (default 9559).
+pub fn parse_url(url: &str) -> Result<(String, u16), TransportError> {
+    let bad = |reason: &str| TransportError::InvalidUrl {
+        url: url.to_string(),
+        reason: reason.to_string(),
+    };
+    let rest = if let Some(r) = url.strip_prefix("tcp://") {
+        r
+    } else if url.starts_with("tcps://") {
+        return Err(bad("tcps:// (TLS) is not supported yet; use tcp://"));
+    } else {
+        return Err(bad("expected tcp://HOST[:PORT]"));
+    };
+    let rest = rest.trim_end_matches('/');
+    if rest.is_empty() {
+        return Err(bad("missing host"));
+    }
+    // [v6]:port, host:port, host
+    let (host, port) = if let Some(r) = rest.strip_prefix('[') {
+        let (h, after) = r
+            .split_once(']')
+            .ok_or_else(|| bad("unterminated [IPv6] host"))?;
+        let port = match after.strip_prefix(':') {
+            Some(p) => Some(p),
+            None if after.is_empty() => None,
+            None => return Err(bad("unexpected text after ]")),
+        };
+        (h.to_string(), port)
+    } else {
+        match rest.rsplit_once(':') {
+            Some((h, p)) => (h.to_string(), Some(p)),
+            None => (rest.to_string(), None),
+        }
+    };
+    if host.is_empty() || host.contains('/') {
+        return Err(bad("bad host"));
+    }
+    let port = match port {
+        None => DEFAULT_PORT,
+        Some(p) => p
+            .parse::<u16>()
+            .ok()
+            .filter(|&p| p != 0)
+            .ok_or_else(|| bad("port must be a number 1-65535"))?,
+    };
+    Ok((host, port))
+}
+
+impl Client {
+    /// Connects to `tcp://HOST[:PORT]` (default port 9559) and runs the qi
+    /// handshake, all within `opts.connect_timeout`.
+    pub async fn connect(url: &str, opts: ClientOptions) -> Result<Client, TransportError> {
+        let (host, port) = parse_url(url)?;
+        let timeout = opts.connect_timeout;
+        let fut = async {
+            let stream = tokio::net::TcpStream::connect((host.as_str(), port))
+                .await
+                .map_err(|source| TransportError::Connect {
+                    url: url.to_string(),
+                    source,
+                })?;
+            let _ = stream.set_nodelay(true);
+            Self::handshake(stream, opts, url.to_string()).await
+        };
+        match tokio::time::timeout(timeout, fut).await {
+            Ok(r) => r,
+            Err(_) => Err(TransportError::ConnectTimeout {
+                url: url.to_string(),
+                after: timeout,
+            }),
+        }
+    }
+
+    /// Runs the qi handshake over an already open stream (TCP, TLS, an
+    /// in-memory duplex, ...), within `opts.connect_timeout`.
+    pub async fn over_stream<S>(io: S, opts: ClientOptions) -> Result<Client, TransportError>
+    where
+        S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
+    {
+        let timeout = opts.connect_timeout;
+        match tokio::time::timeout(timeout, Self::handshake(io, opts, "stream".into())).await {
+            Ok(r) => r,
+            Err(_) => Err(TransportError::ConnectTimeout {
+                url: "stream".into(),
+                after: timeout,
+            }),
+        }
+    }
+
+    async fn handshake<S>(io: S, opts: ClientOptions, url: String) -> Result<Client, TransportError>
+    where
+        S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
+    {
+        let (tx, rx) = mpsc::unbounded_channel();
+        let shared = Arc::new(Shared {
+            pending: Mutex::new(Pending::default()),
+            remote_caps: Mutex::new(CapabilityMap::default()),
+        });
+        tokio::spawn(drive(io, rx, shared.clone(), opts.max_body));
+        let client = Client {
+            inner: Arc::new(Inner {
+                tx,
+                shared,
+                next_id: AtomicU32::new(1),
+                opts,
+                codec: Mutex::new(CodecOptions::default()),
+                url,
+                machine_id: Mutex::new(String::new()),
+                sd_meta: Mutex::new(Arc::new(MetaObject::default())),
+            }),
+        };
+        client.authenticate().await?;
+        // ServiceDirectory metaObject, then (pipelined) the two registerEvent
+        // calls and machineId, like libqi.
+        let sd_meta = client
+            .fetch_meta_object(SERVICE_DIRECTORY, MAIN_OBJECT)
+            .await?;
+        *lock(&client.inner.sd_meta) = Arc::new(sd_meta.clone());
+        let sd = RemoteObject::new(client.clone(), SERVICE_DIRECTORY, MAIN_OBJECT, sd_meta);
+        let reg = |signal: &str| {
+            sd.meta_object().signal(signal).map(|s| {
+                let link = (u64::from(s.uid) << 32) | u64::from(client.next_id_peek());
+                Value::Tuple(vec![
+                    Value::UInt32(SERVICE_DIRECTORY),
+                    Value::UInt32(s.uid),
+                    Value::UInt64(link),
+                ])
+            })
+        };
+        let added = reg("serviceAdded");
+        let removed = reg("serviceRemoved");
+        let (r1, r2, mid) = tokio::join!(
+            async {
+                match &added {
+                    Some(args) => Some(client.register_event(args).await),
+                    None => None,
+                }
+            },
+            async {
+                match &removed {
+                    Some(args) => Some(client.register_event(args).await),
+                    None => None,
+                }
+            },
+            sd.call("machineId", &[])
+        );
+        for r in [r1, r2].into_iter().flatten() {
+            if let Err(e) = r {
+                tracing::debug!("registerEvent on the ServiceDirectory failed: {e}");
+            }
+        }
+        let mid = mid?;
+        *lock(&client.inner.machine_id) = mid.as_str().unwrap_or_default().to_string();
+        Ok(client)
+    }
+
+    async fn register_event(&self, args: &Value) -> Result<Message, TransportError> {
+        let sig = Signature::parse("(IIL)")?;
+        let codec = self.codec();
+        self.call_raw(
+            Address::new(SERVICE_DIRECTORY, MAIN_OBJECT, ACTION_REGISTER_EVENT),
+            "registerEvent",
+            |out| value::encode(&sig, args, out, &codec).map_err(Into::into),
+        )
+        .await
+    }
+
+    fn next_id_peek(&self) -> u32 {
+        self.inner.next_id.load(Ordering::Relaxed)
+    }
+
+    async fn authenticate(&self) -> Result<(), TransportError> {
+        let mut map = self.inner.opts.capabilities.clone();
+        for (k, v) in &self.inner.opts.credentials {
+            map.set(&format!("auth_{k}"), Value::from(v.as_str()));
+        }
+        for _round in 0..4 {
+            let reply = self
+                .call_raw(
+                    Address::new(0, 0, ACTION_AUTHENTICATE),
+                    "authenticate",
+                    |out| map.encode_into(out).map_err(Into::into),
+                )
+                .await
+                .map_err(|e| match e {
+                    TransportError::Remote { message } => TransportError::Authentication(message),
+                    other => other,
+                })?;
+            let remote = CapabilityMap::decode(&reply.payload)?;
+            let state = remote.auth_state();
+            {
+                let mut caps = lock(&self.inner.shared.remote_caps);
+                caps.merge(&remote);
+                *lock(&self.inner.codec) = self.inner.opts.capabilities.codec_options(&caps);
+            }
+            match state {
+                Some(capabilities::AUTH_STATE_DONE) => return Ok(()),
+                Some(capabilities::AUTH_STATE_CONTINUE) => {
+                    // Another round: send back what the server asked for plus our credentials.
+                    tracing::debug!("authentication: server asks for another round");
+                    continue;
+                }
+                Some(other) => {
+                    let reason = remote
+                        .get(capabilities::AUTH_ERROR_REASON)
+                        .map(|v| v.to_string())
+                        .unwrap_or_else(|| format!("state {other}"));
+                    return Err(TransportError::Authentication(reason));
+                }
+                None => {
+                    return Err(TransportError::Protocol(
+                        "authenticate reply without __qi_auth_state".into(),
+                    ));
+                }
+            }
+        }
+        Err(TransportError::Authentication(
+            "the server keeps asking for more authentication rounds (credentials needed?)".into(),
+        ))
+    }
+
+    /// The URL this client connected to (`"stream"` for [`Client::over_stream`]).
+    pub fn url(&self) -> &str {
+        &self.inner.url
+    }
+
+    /// The peer's machine id (`ServiceDirectory.machineId()`).
+    pub fn machine_id(&self) -> String {
+        lock(&self.inner.machine_id).clone()
+    }
+
+    /// The capability map the peer sent (authenticate reply plus Capability messages).
+    pub fn remote_capabilities(&self) -> CapabilityMap {
+        lock(&self.inner.shared.remote_caps).clone()
+    }
+
+    /// The value-codec options in effect on this connection.
+    pub fn codec(&self) -> CodecOptions {
+        *lock(&self.inner.codec)
+    }
+
+    /// The options this client was made with.
+    pub fn options(&self) -> &ClientOptions {
+        &self.inner.opts
+    }
+
+    /// False once the connection is gone.
+    pub fn is_connected(&self) -> bool {
+        lock(&self.inner.shared.pending).closed.is_none()
+    }
+
+    /// The ServiceDirectory as a remote object.
+    pub fn service_directory(&self) -> RemoteObject {
+        let mo = lock(&self.inner.sd_meta).clone();
+        RemoteObject::from_arc(self.clone(), SERVICE_DIRECTORY, MAIN_OBJECT, mo)
+    }
+
+    /// Looks a service up in the ServiceDirectory and fetches its metaObject.
+    ///
+    /// The service is called over this same connection (libqi reuses the
+    /// socket when the ServiceInfo lists the same machine; on a NAO, ALMemory
+    /// lives in the main NAOqi process with the ServiceDirectory).
+    pub async fn service(&self, name: &str) -> Result<RemoteObject, TransportError> {
+        let info = self
+            .service_directory()
+            .call("service", &[Value::from(name)])
+            .await?;
+        let fields = info.as_list().ok_or_else(|| {
+            TransportError::Protocol(format!("ServiceInfo for {name} is not a struct: {info}"))
+        })?;
+        let service_id = fields
+            .get(1)
+            .and_then(Value::as_i64)
+            .and_then(|v| u32::try_from(v).ok())
+            .ok_or_else(|| {
+                TransportError::Protocol(format!("ServiceInfo for {name} has no service id"))
+            })?;
+        if let Some(endpoints) = fields.get(4).and_then(Value::as_list) {
+            tracing::debug!(
+                service = name,
+                service_id,
+                endpoints = ?endpoints.iter().map(|e| e.to_string()).collect::<Vec<_>>(),
+                "service resolved"
+            );
+        }
+        let mo = self.fetch_meta_object(service_id, MAIN_OBJECT).await?;
+        Ok(RemoteObject::new(self.clone(), service_id, MAIN_OBJECT, mo))
+    }
+
+    /// Calls `metaObject(0)` on `service.object`.
+    pub async fn fetch_meta_object(
+        &self,
+        service: u32,
+        object: u32,
+    ) -> Result<MetaObject, TransportError> {
+        let reply = self
+            .call_raw(
+                Address::new(service, object, ACTION_META_OBJECT),
+                "metaObject",
+                |out| {
+                    out.extend_from_slice(&0u32.to_le_bytes());
+                    Ok(())
+                },
+            )
+            .await?;
+        let codec = self.codec();
+        if reply
+            .header
+            .flags
+            .contains(crate::frame::Flags::DYNAMIC_PAYLOAD)
+        {
+            // Rare: decode through a dynamic, then re-encode as the struct.
+            let v = value::decode(&Signature::Dynamic, &reply.payload, &codec)?;
+            let sig = Signature::parse(crate::meta::META_OBJECT_SIGNATURE)?;
+            let bytes = value::encode_to_vec(&sig, &v, &codec)?;
+            return Ok(MetaObject::decode(&bytes, &codec)?);
+        }
+        Ok(MetaObject::decode(&reply.payload, &codec)?)
+    }
+
+    /// Sends one Call to `address` whose body is written by `body`, and waits
+    /// (with the per-call timeout) for its Reply. An Error reply becomes
+    /// [`TransportError::Remote`], Canceled becomes [`TransportError::Canceled`].
+    /// `what` names the call in timeout errors.
+    pub async fn call_raw(
+        &self,
+        address: Address,
+        what: &str,
+        body: impl FnOnce(&mut Vec<u8>) -> Result<(), TransportError>,
+    ) -> Result<Message, TransportError> {
+        let id = self.alloc_id();
+        let mut buf = Vec::with_capacity(256);
+        let start = begin_message(&mut buf, &Header::new(id, MessageType::Call, address));
+        body(&mut buf)?;
+        finish_message(&mut buf, start)?;
+        self.send_and_wait(id, buf, what).await
+    }
+
+    /// Sends a pre-encoded Call body (the per-call fast path: no re-encoding).
+    pub async fn call_prepared(
+        &self,
+        address: Address,
+        what: &str,
+        body: &[u8],
+    ) -> Result<Message, TransportError> {
+        self.call_raw(address, what, |out| {
+            out.extend_from_slice(body);
+            Ok(())
+        })
+        .await
+    }
+
+    fn alloc_id(&self) -> u32 {
+        loop {
+            let id = self.inner.next_id.fetch_add(1, Ordering::Relaxed);
+            if id != 0 {
+                return id;
+            }
+        }
+    }
+
+    async fn send_and_wait(
+        &self,
+        id: u32,
+        buf: Vec<u8>,
+        what: &str,
+    ) -> Result<Message, TransportError> {
+        let (tx, rx) = oneshot::channel();
+        {
+            let mut p = lock(&self.inner.shared.pending);
+            if let Some(reason) = &p.closed {
+                return Err(reason.to_error());
+            }
+            p.calls.insert(id, tx);
+        }
+        if self.inner.tx.send(buf).is_err() {
+            lock(&self.inner.shared.pending).calls.remove(&id);
+            return Err(CloseReason::ClientDropped.to_error());
+        }
+        let timeout = self.inner.opts.call_timeout;
+        let answer = match tokio::time::timeout(timeout, rx).await {
+            Ok(Ok(answer)) => answer?,
+            Ok(Err(_)) => {
+                let p = lock(&self.inner.shared.pending);
+                return Err(p
+                    .closed
+                    .as_ref()
+                    .map(CloseReason::to_error)
+                    .unwrap_or_else(|| CloseReason::ClientDropped.to_error()));
+            }
+            Err(_) => {
+                lock(&self.inner.shared.pending).calls.remove(&id);
+                return Err(TransportError::Timeout {
+                    what: what.to_string(),
+                    after: timeout,
+                });
+            }
+        };
+        match answer.header.ty {
+            MessageType::Reply => Ok(answer),
+            MessageType::Error => Err(TransportError::Remote {
+                message: error_text(&answer.payload, &self.codec()),
+            }),
+            _ => Err(TransportError::Canceled),
+        }
+    }
+}
+
+/// The text of an Error message body (a dynamic holding a string; anything
+/// else is rendered).
+pub fn error_text(payload: &[u8], codec: &CodecOptions) -> String {
+    match value::decode(&Signature::Dynamic, payload, codec) {
+        Ok(v) => match v.as_str() {
+            Some(s) => s.to_string(),
+            None => v.to_string(),
+        },
+        Err(_) => String::from_utf8_lossy(payload).into_owned(),
+    }
+}
+
+/// Upper bound on bytes queued for writing before the driver stops taking
+/// more from callers (backpressure instead of unbounded buffering).
+const MAX_WRITE_BACKLOG: usize = 1 << 20;
+
+async fn drive<S>(
+    io: S,
+    mut rx: mpsc::UnboundedReceiver<Vec<u8>>,
+    shared: Arc<Shared>,
+    max_body: usize,
+) where
+    S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
+{
+    let (mut rd, mut wr) = tokio::io::split(io);
+    let mut decoder = FrameDecoder::new(max_body);
+    let mut wbuf: Vec<u8> = Vec::with_capacity(4096);
+    let mut wpos = 0usize;
+    let mut reply_buf: Vec<u8> = Vec::new();
+    let reason = loop {
+        tokio::select! {
+            biased;
+            n = rd.read_buf(decoder.buffer_mut()) => {
+                match n {
+                    Ok(0) => {
+                        let mid = decoder.buffered();
+                        break CloseReason::PeerClosed { mid_message: mid };
+                    }
+                    Ok(_) => {}
+                    Err(e) => break CloseReason::Io(e.to_string()),
+                }
+                let mut fatal = None;
+                loop {
+                    match decoder.decode_next() {
+                        Ok(Some(msg)) => dispatch(msg, &shared, &mut reply_buf),
+                        Ok(None) => break,
+                        Err(FrameError::UnsupportedVersion { header }) => {
+                            tracing::warn!(id = header.id, version = header.version, "ignoring a message with an unsupported protocol version");
+                        }
+                        Err(e) => {
+                            fatal = Some(e);
+                            break;
+                        }
+                    }
+                }
+                if let Some(e) = fatal {
+                    break CloseReason::Frame(e);
+                }
+                if !reply_buf.is_empty() {
+                    wbuf.extend_from_slice(&reply_buf);
+                    reply_buf.clear();
+                }
+            }
+            r = wr.write(wbuf.get(wpos..).unwrap_or_default()), if wpos < wbuf.len() => {
+                match r {
+                    Ok(0) => break CloseReason::Io("connection closed while writing".into()),
+                    Ok(n) => {
+                        wpos += n;
+                        if wpos >= wbuf.len() {
+                            wbuf.clear();
+                            wpos = 0;
+                        }
+                    }
+                    Err(e) => break CloseReason::Io(e.to_string()),
+                }
+            }
+            msg = rx.recv(), if wbuf.len() - wpos < MAX_WRITE_BACKLOG => {
+                match msg {
+                    Some(bytes) => {
+                        if wbuf.is_empty() {
+                            wbuf = bytes;
+                            wpos = 0;
+                        } else {
+                            wbuf.extend_from_slice(&bytes);
+                        }
+                        // Coalesce whatever else is already queued.
+                        while wbuf.len() - wpos < MAX_WRITE_BACKLOG {
+                            match rx.try_recv() {
+                                Ok(more) => wbuf.extend_from_slice(&more),
+                                Err(_) => break,
+                            }
+                        }
+                    }
+                    None => break CloseReason::ClientDropped,
+                }
+            }
+        }
+    };
+    if matches!(reason, CloseReason::ClientDropped) && wpos < wbuf.len() {
+        let _ = wr.write_all(wbuf.get(wpos..).unwrap_or_default()).await;
+    }
+    let _ = wr.shutdown().await;
+    tracing::debug!(?reason, "qi connection closed");
+    shared.close(reason);
+}
+
+fn dispatch(msg: Message, shared: &Shared, replies: &mut Vec<u8>) {
+    let h = msg.header;
+    match h.ty {
+        MessageType::Reply | MessageType::Error | MessageType::Canceled => {
+            let tx = lock(&shared.pending).calls.remove(&h.id);
+            match tx {
+                Some(tx) => {
+                    let _ = tx.send(Ok(msg));
+                }
+                None => tracing::debug!(id = h.id, "answer to an unknown or timed-out call"),
+            }
+        }
+        MessageType::Capability => match CapabilityMap::decode(&msg.payload) {
+            Ok(map) => lock(&shared.remote_caps).merge(&map),
+            Err(e) => tracing::warn!("bad Capability message: {e}"),
+        },
+        MessageType::Call => {
+            // This client hosts no objects: answer with an Error, as libqi does
+            // for an unknown target.
+            let mut text = Vec::new();
+            let body = Value::dynamic(Value::from(format!(
+                "No such object {}.{} on this client",
+                h.address.service, h.address.object
+            )));
+            if value::encode(
+                &Signature::Dynamic,
+                &body,
+                &mut text,
+                &CodecOptions::default(),
+            )
+            .is_ok()
+            {
+                let start =
+                    begin_message(replies, &Header::new(h.id, MessageType::Error, h.address));
+                replies.extend_from_slice(&text);
+                let _ = finish_message(replies, start);
+            }
+        }
+        MessageType::Event | MessageType::Post => {
+            tracing::trace!(address = %h.address, "ignoring {}", h.ty);
+        }
+        other => tracing::debug!(address = %h.address, "ignoring message of type {other}"),
+    }
+}
+
+/// A method resolved once, with parsed signatures.
+#[derive(Clone, Debug)]
+pub struct ResolvedMethod {
+    /// The method's description.
+    pub meta: MetaMethod,
+    /// Parsed parameters signature.
+    pub params: Signature,
+    /// Parsed return signature.
+    pub ret: Signature,
+}
+
+impl ResolvedMethod {
+    /// Parses the signatures of a MetaMethod.
+    pub fn new(meta: &MetaMethod) -> Result<Self, TransportError> {
+        Ok(Self {
+            params: Signature::parse(&meta.parameters_signature)?,
+            ret: Signature::parse(&meta.return_signature)?,
+            meta: meta.clone(),
+        })
+    }
+}
+
+/// A remote object: a service's main object (or any object) with its metaObject.
+#[derive(Clone)]
+pub struct RemoteObject {
+    client: Client,
+    service: u32,
+    object: u32,
+    meta: Arc<MetaObject>,
+}
+
+impl std::fmt::Debug for RemoteObject {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "RemoteObject({}.{})", self.service, self.object)
+    }
+}
+
+impl RemoteObject {
+    fn new(client: Client, service: u32, object: u32, meta: MetaObject) -> Self {
+        Self::from_arc(client, service, object, Arc::new(meta))
+    }
+
+    fn from_arc(client: Client, service: u32, object: u32, meta: Arc<MetaObject>) -> Self {
+        Self {
+            client,
+            service,
+            object,
+            meta,
+        }
+    }
+
+    /// The metaObject the peer sent for this object.
+    pub fn meta_object(&self) -> &MetaObject {
+        &self.meta
+    }
+
+    /// Service id.
+    pub fn service_id(&self) -> u32 {
+        self.service
+    }
+
+    /// Object id.
+    pub fn object_id(&self) -> u32 {
+        self.object
+    }
+
+    /// The connection.
+    pub fn client(&self) -> &Client {
+        &self.client
+    }
+
+    /// Resolves a method by name and exact parameters signature (e.g. `("getListData", "(m)")`).
+    pub fn resolve(
+        &self,
+        name: &str,
+        parameters_signature: &str,
+    ) -> Result<ResolvedMethod, TransportError> {
+        let m = self
+            .meta
+            .method(name, parameters_signature)
+            .ok_or_else(|| {
+                crate::meta::LookupError::NoSuchMethod(format!("{name}::{parameters_signature}"))
+            })?;
+        ResolvedMethod::new(m)
+    }
+
+    /// Calls a method by name; with overloads the one that best fits the
+    /// arguments is chosen (e.g. `insertData::(sf)` for a float).
+    pub async fn call(&self, method: &str, args: &[Value]) -> Result<Value, TransportError> {
+        let m = self.meta.select_method(method, args)?;
+        let resolved = ResolvedMethod::new(m)?;
+        self.call_resolved(&resolved, args).await
+    }
+
+    /// Calls an already resolved method.
+    pub async fn call_resolved(
+        &self,
+        method: &ResolvedMethod,
+        args: &[Value],
+    ) -> Result<Value, TransportError> {
+        let reply = self.call_resolved_raw(method, args).await?;
+        self.decode_reply(method, &reply)
+    }
+
+    /// Calls a resolved method and returns the raw Reply message.
+    pub async fn call_resolved_raw(
+        &self,
+        method: &ResolvedMethod,
+        args: &[Value],
+    ) -> Result<Message, TransportError> {
+        let Signature::Tuple { elements, .. } = method.params.strip_annotation() else {
+            return Err(TransportError::Protocol(format!(
+                "parameters signature of {} is not a tuple: {}",
+                method.meta.name, method.meta.parameters_signature
+            )));
+        };
+        if elements.len() != args.len() {
+            return Err(crate::meta::LookupError::NoMatchingOverload {
+                name: method.meta.name.clone(),
+                args: args.iter().map(Value::kind).collect::<Vec<_>>().join(", "),
+                candidates: format!("{}::{}", method.meta.name, method.meta.parameters_signature),
+            }
+            .into());
+        }
+        let codec = self.client.codec();
+        self.client
+            .call_raw(
+                Address::new(self.service, self.object, method.meta.uid),
+                &method.meta.name,
+                |out| {
+                    for (sig, arg) in elements.iter().zip(args) {
+                        value::encode(sig, arg, out, &codec)?;
+                    }
+                    Ok(())
+                },
+            )
+            .await
+    }
+
+    /// Calls a resolved method with a pre-encoded parameters body.
+    pub async fn call_prepared(
+        &self,
+        method: &ResolvedMethod,
+        body: &[u8],
+    ) -> Result<Message, TransportError> {
+        self.client
+            .call_prepared(
+                Address::new(self.service, self.object, method.meta.uid),
+                &method.meta.name,
+                body,
+            )
+            .await
+    }
+
+    /// Decodes a Reply with the method's return signature (or as a dynamic
+    /// when the DynamicPayload flag is set).
+    pub fn decode_reply(
+        &self,
+        method: &ResolvedMethod,
+        reply: &Message,
+    ) -> Result<Value, TransportError> {
+        let codec = self.client.codec();
+        if reply
+            .header
+            .flags
+            .contains(crate::frame::Flags::DYNAMIC_PAYLOAD)
+        {
+            return Ok(value::decode(&Signature::Dynamic, &reply.payload, &codec)?);
+        }
+        let mut r = Reader::new(&reply.payload);
+        let v = value::decode_from(&method.ret, &mut r, &codec)?;
+        r.finish()?;
+        Ok(v)
+    }
+}
