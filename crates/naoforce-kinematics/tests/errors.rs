@@ -290,3 +290,30 @@ fn short_angle_vector_gives_nan_not_a_panic() {
     assert!(body.com_in_torso.x().is_nan());
     assert!(body.left_sole_in_torso.translation_m().z.is_nan());
 }
+
+mod no_panic {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// Truncated or corrupted model text gives an error (or a model), never a panic.
+        #[test]
+        fn corrupted_urdf_never_panics(cut in 0usize..20_000, at in 0usize..20_000, byte in 32u8..127) {
+            let text = bundled::NAO_V5_URDF;
+            let cut = cut.min(text.len());
+            let truncated = text.get(..cut).unwrap_or(text);
+            let _ = RobotModel::from_urdf_str(truncated, SRC);
+            let mut bytes = text.as_bytes().to_vec();
+            let at = at.min(bytes.len() - 1);
+            bytes[at] = byte;
+            if let Some(model) = String::from_utf8(bytes)
+                .ok()
+                .and_then(|c| RobotModel::from_urdf_str(&c, SRC).ok())
+            {
+                let _ = model.solve(&model.zero_angles());
+            }
+        }
+    }
+}
