@@ -12,6 +12,7 @@ Commands:
   session  one client: resolve ALMemory, poll getListData/getData of --keys --polls times,
            missing key, insertData (float/string/int), insertListData, subscriber + raiseEvent,
            an unknown method, services(); reports what it observed.
+  series   getListData of --keys --polls times, --period apart, with the client's clock.
   poll     --clients N sessions in threads polling getListData at --hz for --seconds;
            reports calls, errors and round-trip percentiles per client and overall.
   bench    --calls N back-to-back getListData of --keys (or --nkeys synthetic keys taken from
@@ -144,6 +145,23 @@ def cmd_session(args):
     print(json.dumps(out), file=OUT, flush=True)
 
 
+def cmd_series(args):
+    keys = [k for k in args.keys.split(",") if k]
+    s = connect(args.url)
+    try:
+        mem = s.service("ALMemory")
+        out = []
+        for _ in range(args.polls):
+            t0 = time.monotonic()
+            values = mem.getListData(keys)
+            t1 = time.monotonic()
+            out.append({"t0": t0, "t1": t1, "list": jsonable(values)})
+            time.sleep(args.period)
+    finally:
+        s.close()
+    print(json.dumps({"polls": out}), file=OUT, flush=True)
+
+
 def poller(url, keys, hz, seconds, result, idx, start_barrier):
     entry = {"calls": 0, "errors": 0, "first_error": None, "rtts_us": []}
     result[idx] = entry
@@ -236,6 +254,11 @@ def main():
     p.add_argument("--keys", required=True, help="comma-separated ALMemory keys")
     p.add_argument("--polls", type=int, default=10)
     p.add_argument("--period", type=float, default=0.05)
+    p = sub.add_parser("series")
+    p.add_argument("--url", required=True)
+    p.add_argument("--keys", required=True)
+    p.add_argument("--polls", type=int, default=10)
+    p.add_argument("--period", type=float, default=0.05)
     p = sub.add_parser("poll")
     p.add_argument("--url", required=True)
     p.add_argument("--keys", required=True)
@@ -251,7 +274,7 @@ def main():
     loopback_only(args.url)
     if args.command == "poll" and not (1 <= args.clients <= 500):
         raise SystemExit("--clients must be 1..500")
-    {"session": cmd_session, "poll": cmd_poll, "bench": cmd_bench}[args.command](args)
+    {"session": cmd_session, "series": cmd_series, "poll": cmd_poll, "bench": cmd_bench}[args.command](args)
     return 0
 
 
