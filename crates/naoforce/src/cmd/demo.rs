@@ -1,10 +1,282 @@
-//! `naoforce demo` (not implemented yet).
+//! `naoforce demo`: the whole pipeline on a bundled sample session, with no robot and no
+//! network. A replay server (the same qi server as `naoforce replay`) is started in-process on
+//! an ephemeral 127.0.0.1 port, the daemon (the same loop as `naoforce run`) connects to it over
+//! the real qi protocol, estimates the force every 16.7 ms, writes it back into the replay
+//! server's ALMemory and into a CSV, shows a live status line on a terminal, and at the end
+//! prints the applied and the estimated force and writes the CSV and the plot into a folder.
 
+use crate::config;
+use crate::daemon::health::SinkCounters;
+use crate::daemon::observer_pipeline::ObserverPipeline;
+use crate::daemon::qi_link::{QiConnector, QiMemory};
+use crate::daemon::record::TickRecord;
+use crate::daemon::run_loop::{LoopOptions, Pipeline as _, run_daemon};
+use crate::daemon::service::{build_sinks, stop_on_signals};
+use crate::daemon::sinks_config::SinksConfig;
+use anyhow::Context as _;
+use naoforce_observer::Estimate;
+use naoforce_transport::recording::Recording;
+use naoforce_transport::replay::{ReplayBackend, ReplayOptions};
+use naoforce_transport::server::{Server, ServerConfig};
+use std::io::{IsTerminal as _, Write as _};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// The bundled session: a NAO V5 standing, pulled backwards with 2 N from t = 1 s.
+const SESSION_CSV: &str = include_str!("../../../../tests/data/sim/stand_pull_back_2N_60hz.csv");
+const SESSION_NAME: &str = "stand_pull_back_2N_60hz.csv";
+/// Its ground truth (`fext_x_N`, `fext_y_N` columns).
+const TRUTH_CSV: &str =
+    include_str!("../../../../tests/data/sim/stand_pull_back_2N_60hz.truth.csv");
+/// The configuration the session was made for.
+const SESSION_CONFIG: &str = "nao-v5";
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Folder for the results (created if needed).
+    #[arg(long, default_value = "naoforce-demo-out", value_name = "DIR")]
+    pub out: PathBuf,
+    /// Stop after this long (seconds or e.g. `3s`); default: the whole session.
+    #[arg(long, value_name = "S")]
+    pub duration: Option<String>,
+    /// Replay speed (session seconds per wall-clock second).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`demo` is not implemented yet")
+/// Mean of `values` over the samples whose time is within `window_s` of the last sample.
+pub fn tail_mean(times: &[f64], values: &[f64], window_s: f64) -> Option<f64> {
+    let last = *times.last()?;
+    let (sum, n) = times
+        .iter()
+        .zip(values)
+        .filter(|(t, v)| **t >= last - window_s && v.is_finite())
+        .fold((0.0, 0usize), |(s, n), (_, v)| (s + v, n + 1));
+    (n > 0).then(|| sum / n as f64)
+}
+
+struct Truth {
+    times: Vec<f64>,
+    fx: Vec<f64>,
+    fy: Vec<f64>,
+}
+
+fn truth() -> anyhow::Result<Truth> {
+    let rec = Recording::read(TRUTH_CSV.as_bytes(), "bundled truth")?;
+    let cx = rec.column("fext_x_N").context("truth has no fext_x_N")?;
+    let cy = rec.column("fext_y_N").context("truth has no fext_y_N")?;
+    let mut t = Truth {
+        times: vec![],
+        fx: vec![],
+        fy: vec![],
+    };
+    for r in 0..rec.len() {
+        t.times.push(rec.time_s(r).unwrap_or(f64::NAN));
+        t.fx.push(rec.value(r, cx).unwrap_or(f64::NAN));
+        t.fy.push(rec.value(r, cy).unwrap_or(f64::NAN));
+    }
+    Ok(t)
+}
+
+/// The live status line (only on a terminal, at most 10 times a second).
+fn status_tap(speed: f64) -> impl FnMut(&TickRecord) + Send {
+    let tty = std::io::stderr().is_terminal();
+    let mut last_shown = -1.0f64;
+    move |r: &TickRecord| {
+        if !tty || r.time_s - last_shown < 0.1 * speed {
+            return;
+        }
+        last_shown = r.time_s;
+        let mut e = std::io::stderr();
+        let _ = write!(
+            e,
+            "\r  t {:6.2} s   Fx {:+6.2} N   Fy {:+6.2} N   support {:<6}  {}   ",
+            r.time_s,
+            r.out.force_x_n,
+            r.out.force_y_n,
+            r.out.support,
+            if r.out.walking {
+                "walking "
+            } else {
+                "standing"
+            }
+        );
+        let _ = e.flush();
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if !(args.speed.is_finite() && args.speed > 0.0) {
+        anyhow::bail!("--speed must be a positive number, got {}", args.speed);
+    }
+    let cfg = config::load(Path::new(SESSION_CONFIG))?;
+    let recording = Recording::read(SESSION_CSV.as_bytes(), SESSION_NAME)?;
+    let session_s = recording.duration_s();
+    let duration = match args.duration.as_deref() {
+        Some(d) => super::run::parse_duration_arg(d)?,
+        // the whole session; past its end the replay holds the last row (stale samples)
+        None => Duration::from_secs_f64(session_s / args.speed),
+    };
+    let truth = truth()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("failed to create {}", args.out.display()))?;
+    let csv_path = args.out.join("estimate.csv");
+    let plot_path = args.out.join("estimate.svg");
+
+    let model = cfg.robot.urdf.load_model()?;
+    let pipeline = ObserverPipeline::new(&cfg.observer, model)
+        .context("failed to set up the observer")?
+        .keep_estimates();
+    let mut sinks_cfg = SinksConfig::default();
+    sinks_cfg.ndjson.enabled = false;
+    sinks_cfg.csv.path = csv_path.display().to_string();
+    let mut opts = LoopOptions::with_period(cfg.robot.period);
+    opts.duration = Some(duration);
+    opts.clock_scale = args.speed;
+
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("failed to start the async runtime")?;
+    let (estimates, summary, written) = rt.block_on(async {
+        // The robot that is not there: the replay server on an ephemeral loopback port.
+        let backend = ReplayBackend::new(
+            recording,
+            ReplayOptions {
+                speed: args.speed,
+                ..ReplayOptions::default()
+            },
+        )?;
+        let server = Server::new(Arc::new(backend), ServerConfig::default());
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .context("failed to open a loopback port for the replay server")?;
+        let url = format!("tcp://{}", listener.local_addr()?);
+        let (stop_server, server_stopped) = tokio::sync::oneshot::channel::<()>();
+        let serving = tokio::spawn({
+            let server = server.clone();
+            async move {
+                let _ = server
+                    .serve_tcp(listener, async {
+                        let _ = server_stopped.await;
+                    })
+                    .await;
+            }
+        });
+        eprintln!(
+            "naoforce demo: replaying {SESSION_NAME} ({session_s:.1} s, a NAO V5 pulled \
+             backwards with 2 N from t = 1 s) on {url} at {}x",
+            args.speed
+        );
+
+        let counters = Arc::new(SinkCounters::default());
+        let columns = pipeline.csv_columns();
+        let (mut sinks, _) = build_sinks::<QiMemory>(&sinks_cfg, &columns, &counters).await?;
+        sinks.tap = Some(Box::new(status_tap(args.speed)));
+        let connector = QiConnector::new(&url, opts.read_timeout, opts.connect_timeout);
+        let (pipeline, summary) = run_daemon(
+            connector,
+            pipeline,
+            sinks,
+            &opts,
+            stop_on_signals(),
+            counters,
+        )
+        .await;
+        if std::io::stderr().is_terminal() {
+            eprintln!();
+        }
+        // What a NAOqi script would read: the write-back, from the replay server's ALMemory.
+        let written = read_back(&url).await;
+        let _ = stop_server.send(());
+        let _ = tokio::time::timeout(Duration::from_secs(2), serving).await;
+        anyhow::Ok((pipeline.into_estimates(), summary, written))
+    })?;
+
+    // Summary.
+    let times: Vec<f64> = estimates.iter().map(|e| e.time_s).collect();
+    let fx: Vec<f64> = estimates.iter().map(|e| e.force_x_n).collect();
+    let fy: Vec<f64> = estimates.iter().map(|e| e.force_y_n).collect();
+    let end_s = times.last().copied().unwrap_or(0.0);
+    let window_s = 1.0f64.min(end_s / 2.0);
+    let truth_end: Vec<f64> = truth.times.iter().map(|t| t.min(end_s)).collect();
+    let tx = tail_mean(&truth_end, &truth.fx, window_s);
+    let ty = tail_mean(&truth_end, &truth.fy, window_s);
+    let ex = tail_mean(&times, &fx, window_s);
+    let ey = tail_mean(&times, &fy, window_s);
+    println!(
+        "estimates: {} over {:.1} s ({} missed ticks, {} stale samples, round trip p50 {} ms)",
+        summary.estimates,
+        summary.uptime_s,
+        summary.missed_ticks,
+        summary.stale_samples,
+        summary
+            .rtt_p50_ms
+            .map_or("-".to_string(), |v| format!("{v:.3}"))
+    );
+    match (tx, ty, ex, ey) {
+        (Some(tx), Some(ty), Some(ex), Some(ey)) => {
+            println!(
+                "applied force   (truth, mean of the last {window_s:.1} s): Fx {tx:+.2} N  Fy {ty:+.2} N"
+            );
+            println!(
+                "estimated force (mean of the last {window_s:.1} s):        Fx {ex:+.2} N  Fy {ey:+.2} N"
+            );
+        }
+        _ => println!("no estimate was produced"),
+    }
+    if let Some((x, y)) = written {
+        println!(
+            "read back from ALMemory: NaoForce/Force/X = {x:+.2} N, NaoForce/Force/Y = {y:+.2} N"
+        );
+    }
+    println!("wrote {}", csv_path.display());
+    match write_plot(&plot_path, &estimates) {
+        Ok(()) => println!("wrote {}", plot_path.display()),
+        Err(e) => println!("no plot: {e:#}"),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+async fn read_back(url: &str) -> Option<(f64, f64)> {
+    use naoforce_transport::almemory::AlMemory;
+    use naoforce_transport::client::{Client, ClientOptions};
+    let client = Client::connect(url, ClientOptions::default()).await.ok()?;
+    let mem = AlMemory::new(&client).await.ok()?;
+    let keys = [
+        "NaoForce/Force/X".to_string(),
+        "NaoForce/Force/Y".to_string(),
+    ];
+    let v = mem.get_list_data(&keys).await.ok()?;
+    let x = v.first()?.as_ref()?.as_f64()?;
+    let y = v.get(1)?.as_ref()?.as_f64()?;
+    Some((x, y))
+}
+
+fn write_plot(_path: &Path, _estimates: &[Estimate]) -> anyhow::Result<()> {
+    anyhow::bail!("the plot is not available in this build")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tail_mean_averages_the_last_window_only() {
+        let t = [0.0, 1.0, 2.0, 3.0, 4.0];
+        let v = [100.0, 100.0, 1.0, 2.0, 3.0];
+        assert_eq!(tail_mean(&t, &v, 2.0), Some(2.0));
+        assert_eq!(tail_mean(&[], &[], 1.0), None);
+        assert_eq!(tail_mean(&[0.0], &[f64::NAN], 1.0), None);
+    }
+
+    #[test]
+    fn bundled_session_and_truth_parse() {
+        let rec = Recording::read(SESSION_CSV.as_bytes(), SESSION_NAME).unwrap();
+        assert!(rec.duration_s() > 3.0);
+        let t = truth().unwrap();
+        assert!((t.fx.last().unwrap() + 2.0).abs() < 1e-9);
+    }
 }

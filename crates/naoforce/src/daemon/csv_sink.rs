@@ -41,10 +41,6 @@ impl<W: Write> CsvSink<W> {
         Ok(())
     }
 
-    pub fn rows(&self) -> u64 {
-        self.rows
-    }
-
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
     }
@@ -83,7 +79,7 @@ mod tests {
             };
             sink.write(&rec).unwrap();
         }
-        assert_eq!(sink.rows(), 3);
+        assert_eq!(sink.rows, 3);
         let text = String::from_utf8(sink.into_inner()).unwrap();
         assert_eq!(
             text,

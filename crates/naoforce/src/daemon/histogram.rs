@@ -93,12 +93,6 @@ impl Histogram {
         }
         Some(self.max_ms())
     }
-
-    pub fn clear(&mut self) {
-        self.counts.iter_mut().for_each(|c| *c = 0);
-        self.total = 0;
-        self.max_us = 0;
-    }
 }
 
 #[cfg(test)]
@@ -134,13 +128,11 @@ mod tests {
     }
 
     #[test]
-    fn empty_has_no_quantile_and_clear_empties() {
+    fn empty_has_no_quantile() {
         let mut h = Histogram::new();
         assert!(h.quantile_ms(0.5).is_none());
         h.record(Duration::from_millis(3));
         assert!(h.quantile_ms(0.5).is_some());
-        h.clear();
-        assert!(h.quantile_ms(0.5).is_none());
     }
 
     #[test]

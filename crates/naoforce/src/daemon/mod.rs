@@ -2,14 +2,15 @@
 //! per tick, the observer step, and the sinks (ALMemory write-back, NDJSON stream, CSV), with
 //! health statistics and reconnection. See docs/daemon.md.
 
-#![allow(dead_code)] // temporary: wired into `naoforce run` in the next commit
 pub mod csv_sink;
 pub mod health;
 pub mod histogram;
 pub mod ndjson;
 pub mod observer_pipeline;
+pub mod qi_link;
 pub mod record;
 pub mod run_loop;
 pub mod schedule;
+pub mod service;
 pub mod sinks_config;
 pub mod writeback;

@@ -3,7 +3,6 @@
 
 use super::health::HealthSnapshot;
 use serde_json::{Map, Number, Value as Json};
-use std::sync::Arc;
 
 /// The observer's output for one tick, in the daemon's terms.
 #[derive(Clone, Debug, PartialEq)]
@@ -94,9 +93,6 @@ fn cell_json(cell: &str) -> Json {
         Err(_) => Json::String(c.to_string()),
     }
 }
-
-/// Column names shared by sinks without copying per tick.
-pub type Columns = Arc<[String]>;
 
 #[cfg(test)]
 mod tests {

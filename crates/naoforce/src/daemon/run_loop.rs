@@ -87,6 +87,9 @@ pub struct LoopOptions {
     pub shutdown_grace: Duration,
     /// Bound on each write-back call.
     pub write_timeout: Duration,
+    /// Sample time per daemon-clock second when the robot has no `DCM/Time` (1.0; a replay
+    /// at speed X without a DCM clock sets X so that sample times follow the session).
+    pub clock_scale: f64,
 }
 
 impl LoopOptions {
@@ -104,6 +107,7 @@ impl LoopOptions {
             health_window: Duration::from_secs(1),
             shutdown_grace: Duration::from_millis(500),
             write_timeout: Duration::from_millis(500),
+            clock_scale: 1.0,
         }
     }
 }
@@ -362,7 +366,9 @@ pub async fn run_daemon<C: Connector, P: Pipeline>(
                                 .iter()
                                 .zip(inputs)
                                 .all(|(a, b)| a.map(f64::to_bits) == b.map(f64::to_bits));
-                        (!same).then(|| sent.saturating_duration_since(start).as_secs_f64())
+                        (!same).then(|| {
+                            sent.saturating_duration_since(start).as_secs_f64() * opts.clock_scale
+                        })
                     }
                 };
                 last_inputs.clear();

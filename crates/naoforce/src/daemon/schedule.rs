@@ -54,12 +54,9 @@ impl Schedule {
         }
     }
 
+    #[cfg(test)]
     pub fn period(&self) -> Duration {
         self.period
-    }
-
-    pub fn start(&self) -> Instant {
-        self.start
     }
 
     /// Due time of tick `index`.

@@ -139,12 +139,9 @@ impl BatchBuilder {
         }
     }
 
+    #[cfg(test)]
     pub fn keys(&self) -> &[String] {
         &self.keys
-    }
-
-    pub fn event_key(&self) -> &str {
-        &self.event
     }
 
     pub fn build(&mut self, rec: &TickRecord) -> WriteBatch {

@@ -1,0 +1,166 @@
+//! Wiring shared by `naoforce run` and `naoforce demo`: build the sinks from the `[sinks]`
+//! configuration, turn SIGINT/SIGTERM into the loop's stop signal, read the process's own CPU
+//! time and peak memory for the exit summary.
+
+use super::csv_sink::CsvSink;
+use super::health::{HealthSnapshot, SinkCounters};
+use super::ndjson::Broadcaster;
+use super::run_loop::Sinks;
+use super::sinks_config::SinksConfig;
+use super::writeback::{BatchBuilder, MemoryPort};
+use anyhow::Context as _;
+use serde::Serialize;
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::Arc;
+use tokio::sync::watch;
+
+/// Build every configured sink. A sink that cannot start (CSV file not writable, NDJSON
+/// address in use) is a startup error naming it: better to refuse than to run without it.
+pub async fn build_sinks<M: MemoryPort>(
+    cfg: &SinksConfig,
+    columns: &[String],
+    counters: &Arc<SinkCounters>,
+) -> anyhow::Result<(Sinks<M>, Option<SocketAddr>)> {
+    let mut sinks = Sinks::<M>::default();
+    if !cfg.csv.path.is_empty() {
+        let path = Path::new(&cfg.csv.path);
+        sinks.csv = Some(
+            CsvSink::create(path, columns)
+                .with_context(|| format!("failed to create CSV {}", path.display()))?,
+        );
+    }
+    let mut addr = None;
+    if cfg.ndjson.enabled {
+        let b = Broadcaster::bind(&cfg.ndjson.listen, cfg.ndjson.queue_lines, counters.clone())
+            .await
+            .with_context(|| {
+                format!(
+                    "failed to listen on {} for the NDJSON stream (set another address with \
+                     --ndjson ADDR, or --ndjson off)",
+                    cfg.ndjson.listen
+                )
+            })?;
+        addr = Some(b.local_addr());
+        sinks.ndjson = Some(b);
+    }
+    if cfg.almemory.enabled {
+        sinks.almemory = Some(BatchBuilder::new(&cfg.almemory.settings()));
+    }
+    Ok((sinks, addr))
+}
+
+/// A stop signal that turns true on SIGINT (Ctrl-C) or SIGTERM. The watch sender lives in a
+/// background task for the rest of the runtime.
+pub fn stop_on_signals() -> watch::Receiver<bool> {
+    let (tx, rx) = watch::channel(false);
+    tokio::spawn(async move {
+        wait_for_signal().await;
+        tracing::info!("stop requested: finishing the tick");
+        let _ = tx.send(true);
+        // keep the sender alive so receivers do not see a closed channel as a second stop
+        std::future::pending::<()>().await;
+    });
+    rx
+}
+
+#[cfg(unix)]
+async fn wait_for_signal() {
+    use tokio::signal::unix::{SignalKind, signal};
+    match signal(SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+        }
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot watch SIGTERM; only Ctrl-C stops");
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+#[cfg(not(unix))]
+async fn wait_for_signal() {
+    let _ = tokio::signal::ctrl_c().await;
+}
+
+/// Resource use of this process (Linux `/proc/self`; `None` elsewhere).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ProcessUsage {
+    /// User + system CPU time, s (from `/proc/self/stat`, USER_HZ = 100).
+    pub cpu_s: Option<f64>,
+    /// Peak resident set size, KiB (`VmHWM` in `/proc/self/status`).
+    pub peak_rss_kib: Option<u64>,
+}
+
+impl ProcessUsage {
+    pub fn read() -> Self {
+        Self {
+            cpu_s: std::fs::read_to_string("/proc/self/stat")
+                .ok()
+                .and_then(|s| cpu_seconds_from_stat(&s)),
+            peak_rss_kib: std::fs::read_to_string("/proc/self/status")
+                .ok()
+                .and_then(|s| vm_hwm_kib(&s)),
+        }
+    }
+}
+
+/// utime + stime (fields 14 and 15) of a `/proc/PID/stat` line, in seconds.
+pub fn cpu_seconds_from_stat(stat: &str) -> Option<f64> {
+    // the command name (field 2) is in parentheses and may contain spaces
+    let rest = stat.get(stat.rfind(')')? + 1..)?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // rest starts at field 3 (state): utime is field 14 -> index 11
+    let utime: u64 = fields.get(11)?.parse().ok()?;
+    let stime: u64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) as f64 / 100.0)
+}
+
+pub fn vm_hwm_kib(status: &str) -> Option<u64> {
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+}
+
+/// The line `naoforce run` prints on stdout when it ends.
+#[derive(Debug, Serialize)]
+pub struct ExitSummary<'a> {
+    pub summary: &'a HealthSnapshot,
+    pub process: ProcessUsage,
+    /// CPU time over wall time (1.0 = one core busy).
+    pub cpu_share: Option<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_proc_stat_with_spaces_in_the_name() {
+        let stat =
+            "1234 (nao force) S 1 1234 1234 0 -1 4194304 100 0 0 0 250 50 0 0 20 0 3 0 1 2 3";
+        assert_eq!(cpu_seconds_from_stat(stat), Some(3.0));
+        assert_eq!(cpu_seconds_from_stat("garbage"), None);
+    }
+
+    #[test]
+    fn parses_vm_hwm() {
+        let status = "Name:\tnaoforce\nVmPeak:\t  9000 kB\nVmHWM:\t    7344 kB\nVmRSS:\t 7000 kB\n";
+        assert_eq!(vm_hwm_kib(status), Some(7344));
+        assert_eq!(vm_hwm_kib("Name: x\n"), None);
+    }
+
+    #[test]
+    fn reads_own_usage_on_linux() {
+        if cfg!(target_os = "linux") {
+            let u = ProcessUsage::read();
+            assert!(u.cpu_s.is_some());
+            assert!(u.peak_rss_kib.unwrap() > 100);
+        }
+    }
+}
