@@ -1,0 +1,107 @@
+#!/usr/bin/env bash
+# Benchmark of the daemon (issue 6): `naoforce run` against `naoforce replay` on loopback,
+# default sinks (ALMemory write-back on, NDJSON stream with one reading subscriber), for
+# SECONDS (default 60) at the configured 16.7 ms period. Release build.
+#
+#   tests/peers/bench_daemon.sh [SECONDS]
+#
+# Prints the figures and checks the targets: tick period mean/std, p99 lateness (< 2 ms),
+# missed ticks (0), CPU share of one core (< 2 %, utime+stime from /proc/PID/stat over the
+# run), peak RSS (< 20 MB, VmHWM from /proc/PID/status). The daemon reads both /proc files
+# itself at exit and prints them in its summary line; this script parses that line.
+# Exit status 0 even if a target is missed (the table says which); 2 if the run failed.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+secs=${1:-60}
+cargo build --release -p naoforce --locked --quiet
+bin=target/release/naoforce
+session=tests/data/sim/stand_pull_back_2N_60hz.csv
+tmp=$(mktemp -d)
+rpid=""
+spid=""
+cleanup() {
+  [ -n "$spid" ] && kill "$spid" 2>/dev/null || true
+  [ -n "$rpid" ] && kill "$rpid" 2>/dev/null || true
+  rm -rf "$tmp"
+}
+trap cleanup EXIT
+
+"$bin" replay --recording "$session" --listen tcp://127.0.0.1:0 --loop >"$tmp/replay.out" 2>"$tmp/replay.err" &
+rpid=$!
+url=""
+for _ in $(seq 1 200); do
+  url=$(sed -n 's/^listening on \(tcp:\/\/.*\)$/\1/p' "$tmp/replay.out" | head -1)
+  [ -n "$url" ] && break
+  sleep 0.1
+done
+[ -n "$url" ] || { echo "replay did not start:"; cat "$tmp/replay.err"; exit 2; }
+
+"$bin" run --config nao-v5 --url "$url" --duration "$secs" --ndjson 127.0.0.1:0 \
+  >"$tmp/run.out" 2>"$tmp/run.err" &
+dpid=$!
+addr=""
+for _ in $(seq 1 200); do
+  addr=$(sed -n 's/^ndjson listening on \(.*\)$/\1/p' "$tmp/run.out" | head -1)
+  [ -n "$addr" ] && break
+  sleep 0.1
+done
+if [ -n "$addr" ]; then
+  # one subscriber that reads everything (and counts the lines)
+  python3 - "$addr" >"$tmp/sub.out" <<'PY' &
+import socket, sys, time
+host, port = sys.argv[1].rsplit(":", 1)
+s = socket.create_connection((host, int(port)), timeout=10)
+s.settimeout(None)
+n = 0
+buf = b""
+deadline = time.time() + 3600
+while time.time() < deadline:
+    d = s.recv(65536)
+    if not d:
+        break
+    n += d.count(b"\n")
+print(n)
+PY
+  spid=$!
+fi
+if ! wait "$dpid"; then
+  echo "naoforce run failed:"; tail -5 "$tmp/run.err"; exit 2
+fi
+sleep 0.5
+lines=$(cat "$tmp/sub.out" 2>/dev/null || echo "?")
+
+python3 - "$tmp/run.out" "$secs" "$lines" <<'PY'
+import json, sys
+path, secs, lines = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+summary = None
+for l in open(path):
+    if l.startswith('{"summary"'):
+        summary = json.loads(l)
+if summary is None:
+    print("no summary line from naoforce run"); sys.exit(2)
+h, p = summary["summary"], summary["process"]
+cpu = summary.get("cpu_share")
+rss_mb = (p.get("peak_rss_kib") or 0) / 1024.0
+def fmt(v, f="{:.3f}"):
+    return "-" if v is None else f.format(v)
+rows = [
+    ("duration", f"{h['uptime_s']:.1f} s", ""),
+    ("ticks / estimates", f"{h['ticks']} / {h['estimates']}", ""),
+    ("tick period mean", fmt(h["period_mean_ms"]) + " ms", "16.700 ms nominal"),
+    ("tick period std", fmt(h["period_std_ms"]) + " ms", ""),
+    ("lateness p50", fmt(h["lateness_p50_ms"]) + " ms", ""),
+    ("lateness p99", fmt(h["lateness_p99_ms"]) + " ms", "target < 2 ms: " + ("ok" if (h["lateness_p99_ms"] or 99) < 2 else "MISSED")),
+    ("lateness max", fmt(h["lateness_max_ms"]) + " ms", ""),
+    ("missed ticks", str(h["missed_ticks"]), "target 0: " + ("ok" if h["missed_ticks"] == 0 else "MISSED")),
+    ("stale samples", str(h["stale_samples"]), "DCM/Time absent: identical consecutive samples"),
+    ("getListData rtt p50 / p99", fmt(h["rtt_p50_ms"]) + " / " + fmt(h["rtt_p99_ms"]) + " ms", ""),
+    ("ALMemory writes / errors", f"{h['almemory_writes']} / {h['almemory_errors']}", ""),
+    ("NDJSON lines received", lines, ""),
+    ("CPU share of one core", fmt(cpu * 100 if cpu is not None else None, "{:.2f}") + " %", "target < 2 %: " + ("ok" if cpu is not None and cpu < 0.02 else "MISSED")),
+    ("peak RSS (VmHWM)", f"{rss_mb:.1f} MB", "target < 20 MB: " + ("ok" if 0 < rss_mb < 20 else "MISSED")),
+]
+w = max(len(r[0]) for r in rows)
+for name, val, note in rows:
+    print(f"{name:<{w}}  {val:<22} {note}")
+print(json.dumps(summary))
+PY
