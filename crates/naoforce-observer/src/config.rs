@@ -189,6 +189,7 @@ impl ObserverConfig {
         c.tare.enabled = false;
         c.fsr.saturation_handling = SaturationHandling::None;
         c.gait.mode = GaitModeSetting::Standing;
+        c.gait.standing_steady_cutoff_hz = c.gait.standing_cutoff_hz;
         c.landing.enabled = false;
         c
     }
@@ -250,6 +251,16 @@ impl ObserverConfig {
         pos("gait.walking_cutoff_hz", self.gait.walking_cutoff_hz)?;
         pos("gait.window_s", self.gait.window_s)?;
         nonneg("gait.transition_s", self.gait.transition_s)?;
+        pos(
+            "gait.standing_steady_cutoff_hz",
+            self.gait.standing_steady_cutoff_hz,
+        )?;
+        pos(
+            "gait.walking_steady_cutoff_hz",
+            self.gait.walking_steady_cutoff_hz,
+        )?;
+        nonneg("gait.change_threshold_n", self.gait.change_threshold_n)?;
+        nonneg("gait.release_threshold_n", self.gait.release_threshold_n)?;
         if self.gait.switches_to_walk == 0 {
             return Err("gait.switches_to_walk must be at least 1".into());
         }
@@ -263,6 +274,12 @@ impl ObserverConfig {
             self.kalman.force_process_noise_n_sqrt_s,
         )?;
         pos("kalman.zmp_noise_m", self.kalman.zmp_noise_m)?;
+        pos("kalman.com_noise_m", self.kalman.com_noise_m)?;
+        pos("kalman.acc_noise_m_s2", self.kalman.acc_noise_m_s2)?;
+        pos(
+            "kalman.unmodelled_acc_m_s2_sqrt_s",
+            self.kalman.unmodelled_acc_m_s2_sqrt_s,
+        )?;
         Ok(())
     }
 }
@@ -408,6 +425,17 @@ pub struct GaitConfig {
     /// Switches within the window that mean "walking" (back to standing after a window
     /// without switches).
     pub switches_to_walk: u32,
+    /// Low-noise cutoff used while standing and the estimate is steady (two-speed filter:
+    /// `standing_cutoff_hz` is the response cutoff after a change), Hz. Equal to
+    /// `standing_cutoff_hz` turns the two-speed behaviour off.
+    pub standing_steady_cutoff_hz: f64,
+    /// Steady cutoff while walking, Hz (default = `walking_cutoff_hz`: no two-speed behaviour).
+    pub walking_steady_cutoff_hz: f64,
+    /// The output switches to the response cutoff when the fast filter and the output differ
+    /// by more than this, N.
+    pub change_threshold_n: f64,
+    /// ... and back to the steady cutoff once they agree within this, N.
+    pub release_threshold_n: f64,
     /// Time the cutoff takes to move (geometrically) from one mode's value to the other's, s;
     /// 0 switches at once. The filter state is kept, so the hand-over makes no jump.
     pub transition_s: f64,
@@ -421,6 +449,10 @@ impl Default for GaitConfig {
             walking_cutoff_hz: 0.6,
             window_s: 2.0,
             switches_to_walk: 2,
+            standing_steady_cutoff_hz: 0.5,
+            walking_steady_cutoff_hz: 0.6,
+            change_threshold_n: 0.5,
+            release_threshold_n: 0.1,
             transition_s: 0.5,
         }
     }
@@ -449,21 +481,46 @@ impl Default for LandingConfig {
     }
 }
 
-/// Kalman estimator tuning.
+/// Frame in which the Kalman estimator's measurements are expressed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TiltSource {
+    /// The support sole's frame from the joint encoders (the sole lies flat on the ground):
+    /// immune to the noise of the IMU's AngleX/AngleY.
+    #[default]
+    Kinematics,
+    /// The yaw-free ground frame from AngleX/AngleY (as the low-pass path).
+    Imu,
+}
+
+/// Kalman estimator tuning (LIPM with a force state, see `lipm_kalman`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct KalmanConfig {
-    /// Random-walk intensity of the force state, N/√s.
+    /// Random-walk intensity of the external force while standing, N/√s (scaled by
+    /// walking/standing cutoff ratio while walking).
     pub force_process_noise_n_sqrt_s: f64,
-    /// Standard deviation of the measured-ZMP noise, m.
+    /// Kinematic CoM position noise, m.
+    pub com_noise_m: f64,
+    /// IMU horizontal acceleration noise, m/s².
+    pub acc_noise_m_s2: f64,
+    /// Measured-CoP noise, m.
     pub zmp_noise_m: f64,
+    /// Unmodelled CoM acceleration (multi-body effects), m/s² per √s.
+    pub unmodelled_acc_m_s2_sqrt_s: f64,
+    /// `"kinematics"` (support-sole frame) or `"imu"` (AngleX/AngleY ground frame).
+    pub tilt_source: TiltSource,
 }
 
 impl Default for KalmanConfig {
     fn default() -> Self {
         Self {
-            force_process_noise_n_sqrt_s: 10.0,
-            zmp_noise_m: 0.002,
+            force_process_noise_n_sqrt_s: 2.0,
+            com_noise_m: 0.0005,
+            acc_noise_m_s2: 0.2,
+            zmp_noise_m: 0.001,
+            unmodelled_acc_m_s2_sqrt_s: 0.5,
+            tilt_source: TiltSource::Kinematics,
         }
     }
 }

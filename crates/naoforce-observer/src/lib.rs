@@ -5,6 +5,7 @@
 pub mod config;
 pub mod estimate;
 pub mod keys;
+pub mod lipm_kalman;
 pub mod observer;
 pub mod pipeline;
 pub mod scenario;

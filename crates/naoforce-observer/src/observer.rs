@@ -16,12 +16,13 @@ use naoforce_kinematics::{JointAngles, Point, RobotModel};
 
 use crate::config::{
     ComSource, EstimatorKind, FSR_CELLS, ForceHeightSource, GaitModeSetting, HeightSource,
-    MassSource, ObserverConfig, SaturationHandling,
+    MassSource, ObserverConfig, SaturationHandling, TiltSource,
 };
 use crate::estimate::{Estimate, GaitMode, QualityFlags, SupportFoot, SupportState};
+use crate::lipm_kalman::{LipmKalmanAxis, LipmNoise};
 use crate::pipeline::{
-    LowPass, ScalarKalman, SchmittTrigger, combine_cop, deadband, foot_cop,
-    force_from_zmp_difference, imu_acceleration, mat_vec, model_zmp, torso_tilt,
+    SchmittTrigger, TwoSpeedLowPass, combine_cop, deadband, foot_cop, force_from_zmp_difference,
+    imu_acceleration, mat_vec, model_zmp, torso_tilt,
 };
 
 /// Kilograms (NAOqi FSR unit) to newtons: the standard gravity NAOqi uses.
@@ -126,10 +127,12 @@ pub struct Observer {
     schmitt: SchmittTrigger,
     gait: GaitDetector,
     tare: Tare,
-    low_pass: [LowPass; 2],
-    kalman: [ScalarKalman; 2],
+    low_pass: [TwoSpeedLowPass; 2],
+    kalman: [LipmKalmanAxis; 2],
+    anchor_right: bool,
     last_time_s: Option<f64>,
     last_input_m: [f64; 2],
+    last_kf_meas: [[f64; 3]; 2],
     have_input: bool,
     prev_total_n: [f64; 2],
     hold_until_s: f64,
@@ -163,10 +166,12 @@ impl Observer {
                 load_scale: 1.0,
                 ..Tare::default()
             },
-            low_pass: [LowPass::default(); 2],
-            kalman: [ScalarKalman::default(); 2],
+            low_pass: [TwoSpeedLowPass::default(); 2],
+            kalman: [LipmKalmanAxis::default(); 2],
+            anchor_right: false,
             last_time_s: None,
             last_input_m: [0.0; 2],
+            last_kf_meas: [[0.0; 3]; 2],
             have_input: false,
             prev_total_n: [0.0; 2],
             hold_until_s: f64::NEG_INFINITY,
@@ -204,10 +209,12 @@ impl Observer {
             load_scale: 1.0,
             ..Tare::default()
         };
-        self.low_pass = [LowPass::default(); 2];
-        self.kalman = [ScalarKalman::default(); 2];
+        self.low_pass = [TwoSpeedLowPass::default(); 2];
+        self.kalman = [LipmKalmanAxis::default(); 2];
+        self.anchor_right = false;
         self.last_time_s = None;
         self.last_input_m = [0.0; 2];
+        self.last_kf_meas = [[0.0; 3]; 2];
         self.have_input = false;
         self.prev_total_n = [0.0; 2];
         self.hold_until_s = f64::NEG_INFINITY;
@@ -327,6 +334,36 @@ impl Observer {
         let r_sole = kin.right_sole_in_torso.translation_m();
         let l_sole_g = mat_vec(&tilt, [l_sole.x, l_sole.y, l_sole.z]);
         let r_sole_g = mat_vec(&tilt, [r_sole.x, r_sole.y, r_sole.z]);
+        // Kalman frame anchor = support foot; re-anchor the CoM state when it changes.
+        if !self.started {
+            self.anchor_right = is_right;
+        } else if is_right != self.anchor_right {
+            let (from, to) = if is_right {
+                (l_sole_g, r_sole_g)
+            } else {
+                (r_sole_g, l_sole_g)
+            };
+            let delta = match self.config.kalman.tilt_source {
+                TiltSource::Imu => [from[0] - to[0], from[1] - to[1]],
+                TiltSource::Kinematics => {
+                    // Origin of the old anchor sole in the new one.
+                    let t = if is_right {
+                        kin.left_sole_in_torso
+                            .then(&kin.torso_in_right_sole)
+                            .translation_m()
+                    } else {
+                        kin.right_sole_in_torso
+                            .then(&kin.torso_in_left_sole)
+                            .translation_m()
+                    };
+                    [t.x, t.y]
+                }
+            };
+            for (k, d) in self.kalman.iter_mut().zip(delta) {
+                k.shift_position(d);
+            }
+            self.anchor_right = is_right;
+        }
         let to_ground_l = |c: [f64; 2]| {
             let p = kin
                 .left_sole_in_torso
@@ -399,9 +436,37 @@ impl Observer {
         // Measured − model ZMP, tare, hold.
         let mut diff = [0.0; 2];
         let mut hold = false;
+        // Kalman measurements per axis: CoP, CoM relative to the anchor sole, acceleration.
+        let anchor = if self.anchor_right {
+            r_sole_g
+        } else {
+            l_sole_g
+        };
+        let mut kf_meas = [[0.0; 3]; 2];
         match zmp_measured {
             Some(p) => {
                 diff = [p[0] - model_x, p[1] - model_y];
+                match cfg.kalman.tilt_source {
+                    TiltSource::Imu => {
+                        for (axis, m) in kf_meas.iter_mut().enumerate() {
+                            *m = [
+                                p[axis] - anchor[axis],
+                                com_g[axis] - anchor[axis],
+                                acc[axis],
+                            ];
+                        }
+                    }
+                    TiltSource::Kinematics => {
+                        kf_meas = sole_frame_measurements(
+                            &kin,
+                            self.anchor_right,
+                            (left_total, left_cop),
+                            (right_total, right_cop),
+                            sample.accelerometer,
+                            cfg.imu.accelerometer_sign,
+                        );
+                    }
+                }
             }
             None => {
                 flags.set(QualityFlags::NO_CONTACT);
@@ -415,70 +480,15 @@ impl Observer {
             hold = true;
         }
 
-        // Start-up tare while still.
-        if cfg.tare.enabled && !self.tare.done {
-            flags.set(QualityFlags::TARE_PENDING);
-            let gyro_norm = sample.gyroscope.iter().map(|v| v * v).sum::<f64>().sqrt();
-            let still = gyro_norm.is_finite()
-                && gyro_norm < cfg.tare.still_gyro_rad_s
-                && zmp_measured.is_some()
-                && !hold;
-            if still {
-                self.tare.still_time_s += dt;
-                self.tare.sum[0] += diff[0];
-                self.tare.sum[1] += diff[1];
-                let expected = self.mass_kg * (g + acc[2]);
-                if expected > 0.0 {
-                    self.tare.sum_load_ratio += (left_total + right_total) / expected;
-                }
-                self.tare.n += 1;
-                if self.tare.still_time_s >= cfg.tare.duration_s && self.tare.n > 0 {
-                    let n = f64::from(self.tare.n);
-                    let max_m = cfg.tare.max_offset_n * lever / (self.mass_kg * g);
-                    let mut offset = [self.tare.sum[0] / n, self.tare.sum[1] / n];
-                    for o in &mut offset {
-                        if o.abs() > max_m {
-                            self.tare.clamped = true;
-                            *o = o.signum() * max_m;
-                        }
-                    }
-                    self.tare.offset_m = offset;
-                    let ratio = self.tare.sum_load_ratio / n;
-                    if ratio.is_finite() && ratio > 0.5 && ratio < 1.5 {
-                        self.tare.load_scale = ratio;
-                    }
-                    self.tare.done = true;
-                    // Move the filter states with the offset: no re-convergence transient.
-                    for (axis, o) in offset.iter().enumerate() {
-                        if let Some(lp) = self.low_pass.get_mut(axis) {
-                            lp.shift(-o);
-                        }
-                        if let Some(k) = self.kalman.get_mut(axis) {
-                            k.shift(-o);
-                        }
-                        if let Some(l) = self.last_input_m.get_mut(axis) {
-                            *l -= o;
-                        }
-                    }
-                }
-            }
-        }
-        if self.tare.clamped {
-            flags.set(QualityFlags::TARE_CLAMPED);
-        }
-        if self.tare.done {
-            diff[0] -= self.tare.offset_m[0];
-            diff[1] -= self.tare.offset_m[1];
-        }
-
-        let input = if hold && self.have_input {
+        let (input, kf_input) = if hold && self.have_input {
             flags.set(QualityFlags::HELD);
-            self.last_input_m
+            (self.last_input_m, self.last_kf_meas)
         } else {
-            diff
+            (diff, kf_meas)
         };
         if !hold || !self.have_input {
             self.last_input_m = diff;
+            self.last_kf_meas = kf_meas;
             self.have_input = true;
         }
 
@@ -515,25 +525,114 @@ impl Observer {
             self.log_cutoff = target;
         }
         let cutoff = self.log_cutoff.exp();
+        // Steady cutoff: the mode's steady/response ratio, interpolated like the cutoff.
+        let (ls, lw) = (
+            cfg.gait.standing_cutoff_hz.ln(),
+            cfg.gait.walking_cutoff_hz.ln(),
+        );
+        let w = if (ls - lw).abs() > 1e-12 {
+            ((ls - self.log_cutoff) / (ls - lw)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let r_stand = (cfg.gait.standing_steady_cutoff_hz / cfg.gait.standing_cutoff_hz).ln();
+        let r_walk = (cfg.gait.walking_steady_cutoff_hz / cfg.gait.walking_cutoff_hz).ln();
+        let steady_cutoff = cutoff * ((1.0 - w) * r_stand + w * r_walk).exp();
+        let n_to_m = lever / (self.mass_kg * g);
+        let mut tracking = false;
 
         let filtered = match cfg.estimator {
-            EstimatorKind::LowPass => [
-                self.low_pass[0].update(input[0], cutoff, dt),
-                self.low_pass[1].update(input[1], cutoff, dt),
-            ],
-            EstimatorKind::Kalman => {
-                // Random-walk force observed through the ZMP difference; see docs/observer.md.
-                let r = cfg.kalman.zmp_noise_m * cfg.kalman.zmp_noise_m;
-                let q_force = cfg.kalman.force_process_noise_n_sqrt_s
-                    * cfg.kalman.force_process_noise_n_sqrt_s
-                    * dt;
-                let s = lever / (self.mass_kg * g);
-                let q = q_force * s * s * (cutoff / cfg.gait.standing_cutoff_hz).powi(2);
-                [
-                    self.kalman[0].update(input[0], q, r),
-                    self.kalman[1].update(input[1], q, r),
-                ]
+            EstimatorKind::LowPass => {
+                let mut out = [0.0; 2];
+                for ((o, lp), x) in out.iter_mut().zip(self.low_pass.iter_mut()).zip(input) {
+                    let (y, t) = lp.update(
+                        x,
+                        cutoff,
+                        steady_cutoff,
+                        cfg.gait.change_threshold_n * n_to_m,
+                        cfg.gait.release_threshold_n * n_to_m,
+                        dt,
+                    );
+                    *o = y;
+                    tracking |= t;
+                }
+                out
             }
+            EstimatorKind::Kalman => {
+                let omega2 = g / z_c;
+                let noise = LipmNoise {
+                    com_m: cfg.kalman.com_noise_m,
+                    acc_m_s2: cfg.kalman.acc_noise_m_s2,
+                    zmp_m: cfg.kalman.zmp_noise_m,
+                    unmodelled_acc_m_s2_sqrt_s: cfg.kalman.unmodelled_acc_m_s2_sqrt_s,
+                    offset_m_sqrt_s: cfg.kalman.force_process_noise_n_sqrt_s * lever
+                        / (self.mass_kg * g)
+                        * (cutoff / cfg.gait.standing_cutoff_hz),
+                };
+                let mut out = [0.0; 2];
+                for (axis, o) in out.iter_mut().enumerate() {
+                    if let (Some(k), Some(m)) = (self.kalman.get_mut(axis), kf_input.get(axis)) {
+                        *o = k.step(dt, omega2, m[0], m[1], m[2], &noise);
+                    }
+                }
+                out
+            }
+        };
+
+        // Start-up tare while still: learn the mean filtered difference (sensor bias).
+        if cfg.tare.enabled && !self.tare.done {
+            flags.set(QualityFlags::TARE_PENDING);
+            let gyro_norm = sample.gyroscope.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let still = gyro_norm.is_finite()
+                && gyro_norm < cfg.tare.still_gyro_rad_s
+                && zmp_measured.is_some()
+                && !hold;
+            if still {
+                self.tare.still_time_s += dt;
+                // The low-pass path averages its input (unbiased by the filter's start-up);
+                // the Kalman path its own estimate (its offset includes the sensor biases as
+                // the filter weighs them).
+                let src = match cfg.estimator {
+                    EstimatorKind::LowPass => input,
+                    EstimatorKind::Kalman => filtered,
+                };
+                self.tare.sum[0] += src[0];
+                self.tare.sum[1] += src[1];
+                let expected = self.mass_kg * (g + acc[2]);
+                if expected > 0.0 {
+                    self.tare.sum_load_ratio += (left_total + right_total) / expected;
+                }
+                self.tare.n += 1;
+                if self.tare.still_time_s >= cfg.tare.duration_s && self.tare.n > 0 {
+                    let n = f64::from(self.tare.n);
+                    let max_m = cfg.tare.max_offset_n * lever / (self.mass_kg * g);
+                    let mut offset = [self.tare.sum[0] / n, self.tare.sum[1] / n];
+                    for o in &mut offset {
+                        if o.abs() > max_m {
+                            self.tare.clamped = true;
+                            *o = o.signum() * max_m;
+                        }
+                    }
+                    self.tare.offset_m = offset;
+                    let ratio = self.tare.sum_load_ratio / n;
+                    if ratio.is_finite() && ratio > 0.5 && ratio < 1.5 {
+                        self.tare.load_scale = ratio;
+                    }
+                    self.tare.done = true;
+                }
+            }
+        }
+        if self.tare.clamped {
+            flags.set(QualityFlags::TARE_CLAMPED);
+        }
+
+        let filtered = if self.tare.done {
+            [
+                filtered[0] - self.tare.offset_m[0],
+                filtered[1] - self.tare.offset_m[1],
+            ]
+        } else {
+            filtered
         };
 
         let force_raw = [
@@ -553,7 +652,11 @@ impl Observer {
             support_foot,
             gait_mode,
             cutoff_hz: if cfg.estimator == EstimatorKind::LowPass {
-                cutoff
+                if tracking {
+                    cutoff
+                } else {
+                    steady_cutoff.min(cutoff)
+                }
             } else {
                 0.0
             },
@@ -594,6 +697,60 @@ impl Observer {
         }
         e
     }
+}
+
+/// Kalman measurements `[CoP, CoM, acceleration]` per axis in the anchor sole's frame, from the
+/// kinematics alone (the sole is assumed flat on the ground).
+fn sole_frame_measurements(
+    kin: &naoforce_kinematics::BodyKinematics,
+    anchor_right: bool,
+    left: (f64, Option<[f64; 2]>),
+    right: (f64, Option<[f64; 2]>),
+    accelerometer_raw: [f64; 3],
+    sign: [f64; 3],
+) -> [[f64; 3]; 2] {
+    let (lc, rc, com, rot) = if anchor_right {
+        let l_in_r = kin.left_sole_in_torso.then(&kin.torso_in_right_sole);
+        let lc = left.1.map(|c| {
+            let p = l_in_r
+                .transform_point(&Point::new(c[0], c[1], 0.0))
+                .coords_m();
+            [p.x, p.y]
+        });
+        let c = kin.com_in_right_sole.coords_m();
+        (
+            lc,
+            right.1,
+            [c.x, c.y],
+            kin.torso_in_right_sole.rotation_rows(),
+        )
+    } else {
+        let r_in_l = kin.right_sole_in_torso.then(&kin.torso_in_left_sole);
+        let rc = right.1.map(|c| {
+            let p = r_in_l
+                .transform_point(&Point::new(c[0], c[1], 0.0))
+                .coords_m();
+            [p.x, p.y]
+        });
+        let c = kin.com_in_left_sole.coords_m();
+        (
+            left.1,
+            rc,
+            [c.x, c.y],
+            kin.torso_in_left_sole.rotation_rows(),
+        )
+    };
+    let p = combine_cop((left.0, lc), (right.0, rc)).unwrap_or(com);
+    // Horizontal components only: gravity (along the sole's z) does not enter them.
+    let f = mat_vec(
+        &rot,
+        [
+            accelerometer_raw[0] * sign[0],
+            accelerometer_raw[1] * sign[1],
+            accelerometer_raw[2] * sign[2],
+        ],
+    );
+    [[p[0], com[0], f[0]], [p[1], com[1], f[1]]]
 }
 
 fn initial_cutoff(config: &ObserverConfig) -> f64 {

@@ -200,6 +200,49 @@ impl LowPass {
     }
 }
 
+/// Two-speed first-order low-pass: a fast filter (the response cutoff) runs beside the output
+/// filter; while they agree the output uses the slow "steady" cutoff (low noise), when they
+/// diverge by more than `enter` the output switches to the fast cutoff and follows, until the
+/// two agree within `release` again. Both states are continuous, so switching makes no jump.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TwoSpeedLowPass {
+    fast: LowPass,
+    out: LowPass,
+    tracking: bool,
+}
+
+impl TwoSpeedLowPass {
+    /// Feed one sample; returns the output and whether it is in the fast (tracking) mode.
+    pub fn update(
+        &mut self,
+        x: f64,
+        fast_hz: f64,
+        steady_hz: f64,
+        enter: f64,
+        release: f64,
+        period_s: f64,
+    ) -> (f64, bool) {
+        let f = self.fast.update(x, fast_hz, period_s);
+        let div = (f - self.out.value()).abs();
+        if !self.tracking && div > enter {
+            self.tracking = true;
+        } else if self.tracking && div < release {
+            self.tracking = false;
+        }
+        let cutoff = if self.tracking {
+            fast_hz
+        } else {
+            steady_hz.min(fast_hz)
+        };
+        (self.out.update(x, cutoff, period_s), self.tracking)
+    }
+
+    /// Output.
+    pub fn value(&self) -> f64 {
+        self.out.value()
+    }
+}
+
 /// Scalar Kalman filter on a random-walk state observed directly with white noise
 /// (`x_k = x_{k−1} + w`, `z_k = x_k + v`). Per axis, the force state of the LIPM is observed
 /// through the ZMP difference `Δ = F·h/(M·g) + v`; see docs/observer.md.
@@ -366,6 +409,42 @@ mod tests {
         let after = lp.update(before, 0.1, 0.001);
         assert_eq!(before, after);
         assert!(LowPass::alpha(1e9, 1.0) <= 1.0 && LowPass::alpha(0.0, 1.0) == 0.0);
+    }
+
+    #[test]
+    fn two_speed_low_pass_is_quiet_when_steady_and_fast_on_a_step() {
+        // Deterministic "noise": alternating ±0.1 around 0; then a step to 1.
+        let mut two = TwoSpeedLowPass::default();
+        let mut plain = LowPass::default();
+        let (mut max_two, mut max_plain): (f64, f64) = (0.0, 0.0);
+        for i in 0..600 {
+            let x = if i % 2 == 0 { 0.1 } else { -0.1 };
+            let (y, _) = two.update(x, 4.0, 0.5, 0.5, 0.1, 1.0 / 60.0);
+            let p = plain.update(x, 4.0, 1.0 / 60.0);
+            if i > 120 {
+                max_two = max_two.max(y.abs());
+                max_plain = max_plain.max(p.abs());
+            }
+        }
+        assert!(max_two < 0.5 * max_plain, "{max_two} vs {max_plain}");
+        // Step: within 0.25 s the output is as close as the plain 4 Hz filter's 80 %.
+        let mut y = 0.0;
+        let mut tracked = false;
+        for _ in 0..15 {
+            let (v, t) = two.update(1.0, 4.0, 0.5, 0.5, 0.1, 1.0 / 60.0);
+            y = v;
+            tracked |= t;
+        }
+        assert!(tracked);
+        assert!(y > 0.8, "{y}");
+        // The steady cutoff alone would be far slower.
+        let mut slow = LowPass::default();
+        slow.update(0.0, 0.5, 1.0 / 60.0);
+        let mut ys = 0.0;
+        for _ in 0..15 {
+            ys = slow.update(1.0, 0.5, 1.0 / 60.0);
+        }
+        assert!(ys < 0.6, "{ys}");
     }
 
     #[test]
