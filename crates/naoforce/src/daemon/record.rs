@@ -1,8 +1,7 @@
 //! What one tick publishes: the estimate with its intermediates, as one record shared by every
 //! sink (NDJSON line, CSV row, ALMemory batch).
 
-use super::health::HealthSnapshot;
-use serde_json::{Map, Number, Value as Json};
+use std::fmt::Write as _;
 
 /// The observer's output for one tick, in the daemon's terms.
 #[derive(Clone, Debug, PartialEq)]
@@ -40,63 +39,85 @@ impl TickRecord {
         self.out.force_x_n.hypot(self.out.force_y_n)
     }
 
-    /// The NDJSON line (without the newline):
+    /// The NDJSON line (without the newline), fields in this order:
     /// `{"tick":…,"time_s":…,"robot_time":…,"force_x_n":…,"force_y_n":…,"force_n":…,
     ///   "support":…,"walking":…,"rtt_ms":…,"estimate":{<csv column>: <cell>, …},"health":{…}}`.
-    /// Cells that parse as numbers become JSON numbers (non-finite ones `null`), `true`/`false`
-    /// booleans, an empty cell `null`, anything else a string.
-    pub fn to_json_line(&self, columns: &[String], health: Option<&HealthSnapshot>) -> String {
-        let mut m = Map::new();
-        m.insert("tick".into(), Json::from(self.tick));
-        m.insert("time_s".into(), num(self.time_s));
-        m.insert("robot_time".into(), Json::Bool(self.robot_time));
-        m.insert("force_x_n".into(), num(self.out.force_x_n));
-        m.insert("force_y_n".into(), num(self.out.force_y_n));
-        m.insert("force_n".into(), num(self.force_n()));
-        m.insert("support".into(), Json::String(self.out.support.clone()));
-        m.insert("walking".into(), Json::Bool(self.out.walking));
-        m.insert("rtt_ms".into(), num(self.rtt_ms));
-        let mut est = Map::new();
-        for (col, cell) in columns.iter().zip(self.out.csv_row.split(',')) {
-            est.insert(col.clone(), cell_json(cell));
+    /// `health_json` is the serialized [`HealthSnapshot`](super::health::HealthSnapshot)
+    /// (serialized once per health window, not per line). Cells that parse as finite numbers
+    /// become JSON numbers, `true`/`false` booleans, empty or non-finite cells `null`,
+    /// anything else a string.
+    pub fn to_json_line(&self, columns: &[String], health_json: Option<&str>) -> String {
+        let mut out = String::with_capacity(1536);
+        out.push_str("{\"tick\":");
+        let _ = write!(out, "{}", self.tick);
+        out.push_str(",\"time_s\":");
+        push_num(&mut out, self.time_s);
+        out.push_str(",\"robot_time\":");
+        out.push_str(if self.robot_time { "true" } else { "false" });
+        out.push_str(",\"force_x_n\":");
+        push_num(&mut out, self.out.force_x_n);
+        out.push_str(",\"force_y_n\":");
+        push_num(&mut out, self.out.force_y_n);
+        out.push_str(",\"force_n\":");
+        push_num(&mut out, self.force_n());
+        out.push_str(",\"support\":");
+        push_str(&mut out, &self.out.support);
+        out.push_str(",\"walking\":");
+        out.push_str(if self.out.walking { "true" } else { "false" });
+        out.push_str(",\"rtt_ms\":");
+        push_num(&mut out, self.rtt_ms);
+        out.push_str(",\"estimate\":{");
+        for (i, (col, cell)) in columns.iter().zip(self.out.csv_row.split(',')).enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            push_str(&mut out, col);
+            out.push(':');
+            push_cell(&mut out, cell);
         }
-        m.insert("estimate".into(), Json::Object(est));
-        if let Some(h) = health {
-            m.insert(
-                "health".into(),
-                serde_json::to_value(h).unwrap_or(Json::Null),
-            );
+        out.push('}');
+        if let Some(h) = health_json {
+            out.push_str(",\"health\":");
+            out.push_str(h);
         }
-        Json::Object(m).to_string()
+        out.push('}');
+        out
     }
 }
 
-fn num(x: f64) -> Json {
-    Number::from_f64(x).map_or(Json::Null, Json::Number)
+fn push_num(out: &mut String, x: f64) {
+    if x.is_finite() {
+        // shortest representation that round-trips; always valid JSON for finite values
+        let _ = write!(out, "{x}");
+    } else {
+        out.push_str("null");
+    }
 }
 
-fn cell_json(cell: &str) -> Json {
+fn push_str(out: &mut String, s: &str) {
+    match serde_json::to_string(s) {
+        Ok(q) => out.push_str(&q),
+        Err(_) => out.push_str("null"),
+    }
+}
+
+fn push_cell(out: &mut String, cell: &str) {
     let c = cell.trim();
-    if c.is_empty() {
-        return Json::Null;
-    }
     match c {
-        "true" => return Json::Bool(true),
-        "false" => return Json::Bool(false),
-        _ => {}
-    }
-    if let Ok(i) = c.parse::<i64>() {
-        return Json::from(i);
-    }
-    match c.parse::<f64>() {
-        Ok(x) => num(x),
-        Err(_) => Json::String(c.to_string()),
+        "" => out.push_str("null"),
+        "true" | "false" => out.push_str(c),
+        _ => match c.parse::<f64>() {
+            Ok(x) if x.is_finite() => push_num(out, x),
+            Ok(_) => out.push_str("null"),
+            Err(_) => push_str(out, c),
+        },
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::Value as Json;
 
     fn rec() -> TickRecord {
         TickRecord {
@@ -150,5 +171,38 @@ mod tests {
         r.out.force_x_n = f64::NAN;
         let v: Json = serde_json::from_str(&r.to_json_line(&[], None)).unwrap();
         assert!(v["force_x_n"].is_null());
+    }
+
+    #[test]
+    fn fields_come_in_a_stable_order_and_health_is_spliced_in() {
+        let line = rec().to_json_line(&["time_s".to_string()], Some(r#"{"ticks":3}"#));
+        let order = [
+            "\"tick\"",
+            "\"time_s\"",
+            "\"force_x_n\"",
+            "\"support\"",
+            "\"estimate\"",
+            "\"health\"",
+        ];
+        let pos: Vec<usize> = order.iter().map(|k| line.find(k).unwrap()).collect();
+        assert!(pos.windows(2).all(|w| w[0] < w[1]), "{line}");
+        let v: Json = serde_json::from_str(&line).unwrap();
+        assert_eq!(v["health"]["ticks"], 3);
+    }
+
+    #[test]
+    fn cells_that_are_not_json_numbers_are_converted() {
+        let mut r = rec();
+        r.out.csv_row = ".5,+1,inf,1e-7,a\"b".into();
+        let cols: Vec<String> = ["a", "b", "c", "d", "e"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let v: Json = serde_json::from_str(&r.to_json_line(&cols, None)).unwrap();
+        assert_eq!(v["estimate"]["a"], 0.5);
+        assert_eq!(v["estimate"]["b"], 1.0);
+        assert!(v["estimate"]["c"].is_null());
+        assert_eq!(v["estimate"]["d"], 1e-7);
+        assert_eq!(v["estimate"]["e"], "a\"b");
     }
 }

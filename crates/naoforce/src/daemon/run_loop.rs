@@ -244,6 +244,7 @@ pub async fn run_daemon<C: Connector, P: Pipeline>(
     let mut step_gate = ErrorGate::new(Duration::from_secs(5));
     let mut csv_gate = ErrorGate::new(Duration::from_secs(5));
     let mut window: Option<HealthSnapshot> = None;
+    let mut window_json: Option<String> = None;
     let mut next_window = start + opts.health_window;
     let mut next_log = start + opts.log_interval;
     let period_s = opts.period.as_secs_f64();
@@ -267,7 +268,9 @@ pub async fn run_daemon<C: Connector, P: Pipeline>(
         let now = Instant::now();
         health.on_tick(now, tick.lateness, tick.missed_before);
         if now >= next_window {
-            window = Some(health.snapshot(now, Scope::Window));
+            let snap = health.snapshot(now, Scope::Window);
+            window_json = serde_json::to_string(&snap).ok();
+            window = Some(snap);
             next_window = now + opts.health_window;
         }
         if now >= next_log {
@@ -393,7 +396,7 @@ pub async fn run_daemon<C: Connector, P: Pipeline>(
                             &mut sinks,
                             writeback.as_ref(),
                             l,
-                            window.as_ref(),
+                            window_json.as_deref(),
                             &counters,
                             &mut csv_gate,
                         );
@@ -473,7 +476,7 @@ fn publish<L: Link>(
     sinks: &mut Sinks<L::Memory>,
     writeback: Option<&WriteBack<L::Memory>>,
     link: &L,
-    window: Option<&HealthSnapshot>,
+    health_json: Option<&str>,
     counters: &SinkCounters,
     csv_gate: &mut ErrorGate,
 ) {
@@ -483,7 +486,7 @@ fn publish<L: Link>(
     if let Some(b) = sinks.ndjson.as_ref()
         && b.subscriber_count() > 0
     {
-        b.publish(&rec.to_json_line(columns, window));
+        b.publish(&rec.to_json_line(columns, health_json));
     }
     if let Some(csv) = sinks.csv.as_mut()
         && let Err(e) = csv.write(rec)
