@@ -218,9 +218,9 @@ impl Client {
         let fut = async {
             let stream = tokio::net::TcpStream::connect((host.as_str(), port))
                 .await
-                .map_err(|source| TransportError::Connect {
+                .map_err(|error| TransportError::Connect {
                     url: url.to_string(),
-                    source,
+                    error,
                 })?;
             let _ = stream.set_nodelay(true);
             Self::handshake(stream, opts, url.to_string()).await

@@ -17,13 +17,12 @@ pub enum TransportError {
         reason: String,
     },
     /// The TCP connection could not be established (refused, unreachable, DNS...).
-    #[error("cannot connect to {url}: {source}")]
+    #[error("cannot connect to {url}: {error}")]
     Connect {
         /// The URL.
         url: String,
-        /// The I/O error.
-        #[source]
-        source: std::io::Error,
+        /// The I/O error (included in the message, so not also a `source`).
+        error: std::io::Error,
     },
     /// Connecting (TCP + qi handshake) took longer than the connect timeout.
     #[error(

@@ -364,9 +364,9 @@ fn connection_refused_is_a_connect_error() {
         drop(l);
         let url = format!("tcp://127.0.0.1:{port}");
         match Client::connect(&url, opts()).await {
-            Err(TransportError::Connect { url: u, source }) => {
+            Err(TransportError::Connect { url: u, error }) => {
                 assert_eq!(u, url);
-                assert_eq!(source.kind(), std::io::ErrorKind::ConnectionRefused);
+                assert_eq!(error.kind(), std::io::ErrorKind::ConnectionRefused);
             }
             other => panic!("{other:?}"),
         }
