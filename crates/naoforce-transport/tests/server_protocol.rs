@@ -158,6 +158,31 @@ async fn almemory_calls() {
     assert!(v[2].is_void());
     assert_eq!(v[3].as_str(), Some("nao"));
 
+    // the fast path (plain call, m<[m]> or m<[s]>) and the general path (DynamicPayload)
+    // answer the same bytes
+    let keys = ["Device/A", "Device/B", "No/Such", "Device/S"];
+    let as_m = Value::dynamic(Value::List(
+        keys.iter().map(|k| Value::dynamic(s(k))).collect(),
+    ));
+    let plain = c
+        .call(
+            Address::new(2, 1, 129),
+            &enc("(m)", &Value::Tuple(vec![as_m.clone()])),
+        )
+        .await;
+    let body = enc("m", &Value::dynamic(Value::Tuple(vec![as_m])));
+    let id = c
+        .send(
+            MessageType::Call,
+            Address::new(2, 1, 129),
+            Flags::DYNAMIC_PAYLOAD,
+            &body,
+        )
+        .await;
+    let general = c.answer(id).await;
+    assert_eq!(plain.header.ty, MessageType::Reply);
+    assert_eq!(plain.payload, general.payload);
+
     // getData: present and missing
     let body = enc("(s)", &Value::Tuple(vec![s("Device/A")]));
     let m = c.call(Address::new(2, 1, 116), &body).await;

@@ -40,6 +40,8 @@ pub const ALMEMORY_ID: u32 = 2;
 pub const MAIN_OBJECT: u32 = 1;
 /// Action of `authenticate` on service 0.
 pub const AUTHENTICATE: u32 = 8;
+/// ALMemory `getListData::(m)` (NAOqi 2.8 uid).
+const GET_LIST_DATA: u32 = 129;
 
 /// One published interface: its metaObject, pre-encoded, and parsed member signatures.
 pub(crate) struct Interface {
@@ -424,6 +426,14 @@ impl Session {
             }
             return;
         };
+        if is_call
+            && matches!(target, Target::Memory)
+            && uid == GET_LIST_DATA
+            && h.flags == Flags::NONE
+            && self.fast_get_list_data(h, payload, out)
+        {
+            return;
+        }
         let args = match self.decode_args(h, payload, params) {
             Ok(a) => a,
             Err(text) => {
@@ -473,6 +483,69 @@ impl Session {
                 }
             }
         }
+    }
+
+    /// `getListData` without building a value tree (the hot path of every client): accepts
+    /// the two encodings clients send, `m<[m]>` of `m<s>` (Python) and `m<[s]>` (C++), and
+    /// writes the `m<[m]>` reply straight into `out`. Returns false (nothing written) for
+    /// anything else, which then takes the general path with its error reporting.
+    fn fast_get_list_data(&self, h: &Header, payload: &[u8], out: &mut Vec<u8>) -> bool {
+        let mut r = Reader::new(payload);
+        let Ok(sig) = r.bytes() else { return false };
+        let dynamic_items = match sig {
+            b"[m]" => true,
+            b"[s]" => false,
+            _ => return false,
+        };
+        let Ok(n) = r.count(4) else { return false };
+        let mut keys: Vec<&str> = Vec::with_capacity(n);
+        for _ in 0..n {
+            if dynamic_items && !matches!(r.bytes(), Ok(b"s")) {
+                return false;
+            }
+            let Ok(k) = r.bytes() else { return false };
+            let Ok(k) = std::str::from_utf8(k) else {
+                return false;
+            };
+            keys.push(k);
+        }
+        if r.finish().is_err() {
+            return false;
+        }
+        let mut values = Vec::with_capacity(n);
+        self.shared
+            .backend
+            .get_list(&keys, Instant::now(), &mut values);
+        let start = begin_message(out, &answer(h, MessageType::Reply));
+        let _ = value::put_bytes(out, b"[m]");
+        let _ = value::put_count(out, values.len());
+        for v in &values {
+            match v {
+                Some(Value::Float(x)) => {
+                    let _ = value::put_bytes(out, b"f");
+                    out.extend_from_slice(&x.to_le_bytes());
+                }
+                Some(Value::Double(x)) => {
+                    let _ = value::put_bytes(out, b"d");
+                    out.extend_from_slice(&x.to_le_bytes());
+                }
+                Some(Value::Int32(x)) => {
+                    let _ = value::put_bytes(out, b"i");
+                    out.extend_from_slice(&x.to_le_bytes());
+                }
+                None => {
+                    let _ = value::put_bytes(out, b"v");
+                }
+                Some(other) => {
+                    if value::encode(&Signature::Dynamic, other, out, &self.codec).is_err() {
+                        out.truncate(start);
+                        return false;
+                    }
+                }
+            }
+        }
+        let _ = finish_message(out, start);
+        true
     }
 
     /// Decodes the argument tuple (honouring DynamicPayload and ReturnType).
@@ -673,7 +746,7 @@ impl Session {
         let backend = &self.shared.backend;
         let now = Instant::now();
         match uid {
-            129 => {
+            GET_LIST_DATA => {
                 // getListData::(m) -> m
                 let Ok(keys_v) = arg(args, 0) else {
                     return err("getListData: missing argument");
