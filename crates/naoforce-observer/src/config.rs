@@ -475,7 +475,7 @@ impl Default for LandingConfig {
     fn default() -> Self {
         Self {
             enabled: true,
-            hold_s: 0.05,
+            hold_s: 0.08,
             rate_threshold_n_s: 300.0,
         }
     }
