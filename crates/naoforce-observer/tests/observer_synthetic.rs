@@ -1,5 +1,6 @@
 //! Whole-observer tests on synthetic, physically consistent samples built from the model:
 //! static robot, FSR loads chosen so the CoP obeys x_cop = x_com + F·h/(m·g).
+#![allow(clippy::needless_range_loop)]
 mod common;
 
 use common::v5_model;
