@@ -186,6 +186,7 @@ impl ObserverConfig {
         c.model.com_height_source = HeightSource::Value;
         c.model.z_c_m = 0.315;
         c.model.force_height_source = ForceHeightSource::Com;
+        c.model.vertical_acceleration = false;
         c.tare.enabled = false;
         c.fsr.saturation_handling = SaturationHandling::None;
         c.gait.mode = GaitModeSetting::Standing;
@@ -302,6 +303,9 @@ pub struct ModelConfig {
     pub force_height_source: ForceHeightSource,
     /// Force application height above the sole when `force_height_source = "value"`, m.
     pub force_height_m: f64,
+    /// Use the measured vertical acceleration: the ground carries M·(g + z̈), not M·g
+    /// (matters while walking). Off = the paper's constant g.
+    pub vertical_acceleration: bool,
 }
 
 impl Default for ModelConfig {
@@ -314,6 +318,7 @@ impl Default for ModelConfig {
             z_c_m: 0.315,
             force_height_source: ForceHeightSource::Torso,
             force_height_m: 0.315,
+            vertical_acceleration: true,
         }
     }
 }
@@ -332,7 +337,7 @@ impl Default for SupportConfig {
     fn default() -> Self {
         Self {
             threshold_n: 2.0,
-            contact_threshold_n: 1.0,
+            contact_threshold_n: 2.0,
         }
     }
 }

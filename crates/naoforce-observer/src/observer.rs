@@ -21,8 +21,8 @@ use crate::config::{
 use crate::estimate::{Estimate, GaitMode, QualityFlags, SupportFoot, SupportState};
 use crate::lipm_kalman::{LipmKalmanAxis, LipmNoise};
 use crate::pipeline::{
-    SchmittTrigger, TwoSpeedLowPass, combine_cop, deadband, foot_cop, force_from_zmp_difference,
-    imu_acceleration, mat_vec, model_zmp, torso_tilt,
+    LowPass, SchmittTrigger, TwoSpeedLowPass, combine_cop, deadband, foot_cop,
+    force_from_zmp_difference, imu_acceleration, mat_vec, model_zmp, torso_tilt,
 };
 
 /// Kilograms (NAOqi FSR unit) to newtons: the standard gravity NAOqi uses.
@@ -128,6 +128,7 @@ pub struct Observer {
     gait: GaitDetector,
     tare: Tare,
     low_pass: [TwoSpeedLowPass; 2],
+    g_eff: LowPass,
     kalman: [LipmKalmanAxis; 2],
     anchor_right: bool,
     last_time_s: Option<f64>,
@@ -167,6 +168,7 @@ impl Observer {
                 ..Tare::default()
             },
             low_pass: [TwoSpeedLowPass::default(); 2],
+            g_eff: LowPass::default(),
             kalman: [LipmKalmanAxis::default(); 2],
             anchor_right: false,
             last_time_s: None,
@@ -210,6 +212,7 @@ impl Observer {
             ..Tare::default()
         };
         self.low_pass = [TwoSpeedLowPass::default(); 2];
+        self.g_eff = LowPass::default();
         self.kalman = [LipmKalmanAxis::default(); 2];
         self.anchor_right = false;
         self.last_time_s = None;
@@ -251,6 +254,15 @@ impl Observer {
         // IMU path.
         let tilt = torso_tilt(sample.angle_rad[0], sample.angle_rad[1]);
         let acc = imu_acceleration(sample.accelerometer, cfg.imu.accelerometer_sign, &tilt, g);
+        // Effective gravity g + z̈ (the vertical ground force is M·(g + z̈)), low-passed.
+        let g_eff = if cfg.model.vertical_acceleration {
+            let raw = (g + acc[2]).clamp(0.5 * g, 1.5 * g);
+            self.g_eff
+                .update(raw, cfg.gait.standing_cutoff_hz, dt)
+                .clamp(0.5 * g, 1.5 * g)
+        } else {
+            g
+        };
 
         // FSR cells in N with gains; saturation.
         let mut cell_n = [0.0; FSR_CELLS];
@@ -425,8 +437,8 @@ impl Observer {
             ForceHeightSource::Com => z_c,
             ForceHeightSource::Value => cfg.model.force_height_m,
         };
-        let model_x = model_zmp(com_g[0], z_c, acc[0], g);
-        let model_y = model_zmp(com_g[1], z_c, acc[1], g);
+        let model_x = model_zmp(com_g[0], z_c, acc[0], g_eff);
+        let model_y = model_zmp(com_g[1], z_c, acc[1], g_eff);
 
         let kin_ok = z_c.is_finite() && z_c > 0.01 && lever.is_finite() && lever > 0.01;
         if !kin_ok {
@@ -538,7 +550,7 @@ impl Observer {
         let r_stand = (cfg.gait.standing_steady_cutoff_hz / cfg.gait.standing_cutoff_hz).ln();
         let r_walk = (cfg.gait.walking_steady_cutoff_hz / cfg.gait.walking_cutoff_hz).ln();
         let steady_cutoff = cutoff * ((1.0 - w) * r_stand + w * r_walk).exp();
-        let n_to_m = lever / (self.mass_kg * g);
+        let n_to_m = lever / (self.mass_kg * g_eff);
         let mut tracking = false;
 
         let filtered = match cfg.estimator {
@@ -559,7 +571,7 @@ impl Observer {
                 out
             }
             EstimatorKind::Kalman => {
-                let omega2 = g / z_c;
+                let omega2 = g_eff / z_c;
                 let noise = LipmNoise {
                     com_m: cfg.kalman.com_noise_m,
                     acc_m_s2: cfg.kalman.acc_noise_m_s2,
@@ -605,7 +617,7 @@ impl Observer {
                 self.tare.n += 1;
                 if self.tare.still_time_s >= cfg.tare.duration_s && self.tare.n > 0 {
                     let n = f64::from(self.tare.n);
-                    let max_m = cfg.tare.max_offset_n * lever / (self.mass_kg * g);
+                    let max_m = cfg.tare.max_offset_n * lever / (self.mass_kg * g_eff);
                     let mut offset = [self.tare.sum[0] / n, self.tare.sum[1] / n];
                     for o in &mut offset {
                         if o.abs() > max_m {
@@ -636,8 +648,8 @@ impl Observer {
         };
 
         let force_raw = [
-            force_from_zmp_difference(self.mass_kg, g, filtered[0], lever),
-            force_from_zmp_difference(self.mass_kg, g, filtered[1], lever),
+            force_from_zmp_difference(self.mass_kg, g_eff, filtered[0], lever),
+            force_from_zmp_difference(self.mass_kg, g_eff, filtered[1], lever),
         ];
         self.started = true;
 
