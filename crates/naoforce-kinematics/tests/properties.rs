@@ -242,3 +242,35 @@ fn reference_urdf_equals_naive_fk_when_available() {
         .run(&any_posture(), |q| check_models(&model, &naive, &q))
         .expect("reference URDF agrees with the naive FK");
 }
+
+/// A mimic of a mimic: q_E = m2 · (m1 · q_A + o1) + o2.
+#[test]
+fn mimic_chains_compose_multiplier_and_offset() {
+    let inertial = r#"<inertial><origin xyz="0.1 0.02 0"/><mass value="0.5"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>"#;
+    let xml = format!(
+        r#"<robot name="mimics">
+  <link name="torso">{inertial}</link>
+  <joint name="A" type="revolute"><parent link="torso"/><child link="a"/><axis xyz="0 0 1"/></joint>
+  <link name="a">{inertial}</link>
+  <joint name="C" type="revolute"><parent link="torso"/><child link="c"/><origin xyz="0 0 -0.1"/><axis xyz="0 0 1"/><mimic joint="A" multiplier="2" offset="0.3"/></joint>
+  <link name="c">{inertial}</link>
+  <joint name="E" type="revolute"><parent link="torso"/><child link="l_sole"/><origin xyz="0 0 -0.2"/><axis xyz="0 0 1"/><mimic joint="C" multiplier="-0.5" offset="0.1"/></joint>
+  <link name="l_sole">{inertial}</link>
+  <joint name="F" type="fixed"><parent link="torso"/><child link="r_sole"/></joint>
+  <link name="r_sole"/>
+</robot>"#
+    );
+    let model = RobotModel::from_urdf_str(&xml, "mimics").expect("loads");
+    assert_eq!(model.joint_names(), &["A".to_owned()][..]);
+    assert_eq!(model.mimic_of("E"), Some("A"));
+    let q_a = 0.4;
+    let body = model.solve(&model.angles_from_named(&[("A", q_a)]).expect("A given"));
+    let q_e: f64 = -0.5 * (2.0 * q_a + 0.3) + 0.1;
+    let r = body.left_sole_in_torso.rotation();
+    let yaw = r[(1, 0)].atan2(r[(0, 0)]);
+    assert!((yaw - q_e).abs() < 1e-12, "yaw {yaw} vs {q_e}");
+    let q: HashMap<String, f64> = [("A".to_owned(), q_a)].into_iter().collect();
+    let naive = Naive::new(&xml);
+    let (com, _) = naive.com_in("torso", &q);
+    assert!(close(&body.com_in_torso.coords_m(), &com, 1e-12));
+}
