@@ -108,6 +108,8 @@ impl Source {
 enum Motion {
     /// child = parent · origin
     Fixed,
+    /// child = parent · Trans(origin): a fixed joint without rotation (the soles).
+    FixedTranslation,
     /// child = parent · Trans(origin) · Rot(±x/±y/±z, q): no origin rotation and an
     /// axis along a coordinate axis (every NAO joint but HipYawPitch). `axis` 0/1/2,
     /// `sign` ±1.
@@ -348,6 +350,10 @@ impl RobotModel {
             let parent = stack.get(op.parent_slot).copied().unwrap_or(Xf::IDENTITY);
             let child = match op.motion {
                 Motion::Fixed => parent.then_child(&op.origin_r, &op.origin_p),
+                Motion::FixedTranslation => Xf {
+                    r: parent.r,
+                    p: parent.p + parent.r * op.origin_p,
+                },
                 Motion::RevoluteAligned { source, axis, sign } => {
                     let (sin, cos) = source.value(q).sin_cos();
                     let s = sin * sign;
@@ -845,6 +851,8 @@ fn build(
                     c: origin_r * k * k,
                 }
             }
+        } else if origin_r == Matrix3::identity() {
+            Motion::FixedTranslation
         } else {
             Motion::Fixed
         };
