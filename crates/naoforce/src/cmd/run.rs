@@ -97,6 +97,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         args.no_write_back,
     )?;
     let url = args.url.clone().unwrap_or_else(|| cfg.robot.url.clone());
+    // A malformed URL will never connect: refuse it now instead of retrying forever.
+    naoforce_transport::client::parse_url(&url)?;
     let model = cfg.robot.urdf.load_model()?;
     let pipeline =
         ObserverPipeline::new(&cfg.observer, model).context("failed to set up the observer")?;

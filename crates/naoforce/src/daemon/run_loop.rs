@@ -231,12 +231,40 @@ pub async fn run_daemon<C: Connector, P: Pipeline>(
     keys.push(DCM_TIME_KEY.to_string());
     let columns = pipeline.csv_columns();
 
-    let mut ticker = Ticker::new(opts.period);
     let mut link: Option<C::Link> = None;
     let mut backoff = Backoff::new(opts.backoff_initial, opts.backoff_max);
     let mut next_attempt = start;
     let mut away_since: Option<Instant> = None; // set when a connection is lost
     let mut attempts = 0u64;
+
+    // The first connection is made before the schedule starts, so that a healthy start-up
+    // counts no missed tick. If it fails, the loop starts anyway and keeps trying.
+    let first = tokio::select! {
+        biased;
+        _ = stop.changed() => None,
+        r = tokio::time::timeout(opts.connect_timeout, connector.connect()) => Some(r),
+    };
+    let stopped_early = first.is_none();
+    match first {
+        Some(Ok(Ok(l))) => {
+            health.on_connected();
+            tracing::info!(target = %connector.target(), "connected");
+            link = Some(l);
+        }
+        Some(failed) => {
+            attempts = 1;
+            let delay = backoff.next_delay();
+            let error = match failed {
+                Ok(Err(e)) => e,
+                _ => "connect timed out".to_string(),
+            };
+            tracing::warn!(target = %connector.target(), %error, attempt = attempts,
+                retry_in_s = delay.as_secs_f64(), "cannot connect");
+            next_attempt = Instant::now() + delay;
+        }
+        None => {}
+    }
+    let mut ticker = Ticker::new(opts.period);
     let mut clock = RobotClock::default();
     let mut last_inputs: Vec<Option<f64>> = Vec::new();
     let mut timeouts = 0u32;
@@ -250,6 +278,9 @@ pub async fn run_daemon<C: Connector, P: Pipeline>(
     let period_s = opts.period.as_secs_f64();
 
     loop {
+        if stopped_early {
+            break;
+        }
         let end_sleep = async {
             match end {
                 Some(e) => tokio::time::sleep_until(e).await,
@@ -706,6 +737,8 @@ mod tests {
         assert!(h.estimates >= 30, "{h:?}");
         assert_eq!(seen.load(Ordering::SeqCst), h.estimates);
         assert_eq!(h.reconnects, 0);
+        // connected before the schedule started: no tick without a robot
+        assert_eq!(h.offline_ticks, 0, "{h:?}");
         assert!(h.rtt_p50_ms.is_some());
         // sample times come from the fake DCM clock and increase
         assert!(p.times.windows(2).all(|w| w[1] > w[0]));
