@@ -1,0 +1,576 @@
+//! End-to-end tests of `naoforce run` against `naoforce replay`, both as real processes on
+//! loopback. Every wait is bounded; every child is killed by a Drop guard.
+//!
+//! The session is tests/data/sim/stand_pull_back_2N_60hz.csv: a simulated NAO V5 standing,
+//! pulled backwards (−x) with 2 N from t = 1 s, for 6 s.
+
+use serde_json::Value as Json;
+use std::io::{BufRead, BufReader, Read};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+const PULL_X_N: f64 = -2.0;
+const PULL_START_S: f64 = 1.0;
+/// The accuracy test replays the same run sampled at 100 Hz at 0.6× speed: a new row every
+/// 16.7 ms (the tick), and the pull starts 1.67 s after the replay does, so the observer's
+/// start-up tare (0.5 s from the first sample) is over before it even when the daemon is slow
+/// to start.
+const REPLAY_SPEED: f64 = 0.6;
+/// Daemon time (s) from which the estimate must have settled: the pull starts at most
+/// 1.67 s into daemon time; 1.5 s more to settle.
+const SETTLED_FROM_S: f64 = PULL_START_S / REPLAY_SPEED + 1.5;
+/// The session lasts 6 s = 10 s of replay time; the daemon runs 9 s.
+const SETTLED_TO_S: f64 = 8.8;
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_naoforce")
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn session() -> PathBuf {
+    repo().join("tests/data/sim/stand_pull_back_2N_60hz.csv")
+}
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("naoforce-run-e2e-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A child process killed on drop, with its stdout lines on a channel and stderr collected.
+struct Proc {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    stderr: std::sync::Arc<std::sync::Mutex<String>>,
+    name: &'static str,
+}
+
+impl Proc {
+    fn spawn(name: &'static str, args: &[&str]) -> Proc {
+        let mut child = Command::new(bin())
+            .args(args)
+            .env("NAOFORCE_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start naoforce {name}: {e}"));
+        let (tx, lines) = mpsc::channel();
+        let out = child.stdout.take().unwrap();
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines().map_while(Result::ok) {
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        let stderr = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let mut err = child.stderr.take().unwrap();
+        let sink = stderr.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = err.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                sink.lock()
+                    .unwrap()
+                    .push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        });
+        Proc {
+            child,
+            lines,
+            stderr,
+            name,
+        }
+    }
+
+    /// The next stdout line that starts with `prefix` (bounded wait).
+    fn line_starting(&self, prefix: &str, within: Duration) -> String {
+        let deadline = Instant::now() + within;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(l) if l.starts_with(prefix) => return l,
+                Ok(_) => continue,
+                Err(_) => panic!(
+                    "naoforce {} printed no `{prefix}` line within {within:?}; stderr:\n{}",
+                    self.name,
+                    self.stderr.lock().unwrap()
+                ),
+            }
+        }
+    }
+
+    fn wait(&mut self, within: Duration) -> ExitStatus {
+        let deadline = Instant::now() + within;
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!(
+                    "naoforce {} did not end within {within:?}; stderr:\n{}",
+                    self.name,
+                    self.stderr.lock().unwrap()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Remaining stdout lines after the process ended.
+    fn rest(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        while let Ok(l) = self.lines.recv_timeout(Duration::from_millis(500)) {
+            v.push(l);
+        }
+        v
+    }
+
+    fn stderr(&self) -> String {
+        self.stderr.lock().unwrap().clone()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn replay(listen: &str) -> (Proc, String) {
+    replay_at(&session(), listen, 1.0)
+}
+
+/// `naoforce replay` of `rec` at `speed` (the replay clock starts when it listens).
+fn replay_at(rec: &Path, listen: &str, speed: f64) -> (Proc, String) {
+    let speed = format!("{speed}");
+    let p = Proc::spawn(
+        "replay",
+        &[
+            "replay",
+            "--recording",
+            rec.to_str().unwrap(),
+            "--listen",
+            listen,
+            "--speed",
+            &speed,
+        ],
+    );
+    let line = p.line_starting("listening on ", Duration::from_secs(20));
+    let url = line.trim_start_matches("listening on ").trim().to_string();
+    (p, url)
+}
+
+fn run_daemon(url: &str, duration_s: f64, extra: &[&str]) -> Proc {
+    let d = format!("{duration_s}");
+    let mut args = vec!["run", "--config", "nao-v5", "--url", url, "--duration", &d];
+    args.extend_from_slice(extra);
+    Proc::spawn("run", &args)
+}
+
+/// Subscribe to the NDJSON stream; the lines arrive on the returned channel.
+fn subscribe(addr: &str, within: Duration) -> std::thread::JoinHandle<Vec<Json>> {
+    let stream = TcpStream::connect(addr).expect("NDJSON stream refuses subscribers");
+    stream.set_read_timeout(Some(within)).unwrap();
+    std::thread::spawn(move || {
+        let deadline = Instant::now() + within;
+        let mut out = Vec::new();
+        for l in BufReader::new(stream).lines() {
+            let Ok(l) = l else { break };
+            out.push(serde_json::from_str::<Json>(&l).expect("NDJSON line is not JSON"));
+            if Instant::now() > deadline {
+                break;
+            }
+        }
+        out
+    })
+}
+
+fn summary_of(lines: &[String]) -> Json {
+    let last = lines
+        .iter()
+        .rev()
+        .find(|l| l.starts_with("{\"summary\""))
+        .unwrap_or_else(|| panic!("no summary line in {lines:?}"));
+    serde_json::from_str(last).unwrap()
+}
+
+fn f(v: &Json) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+fn keys_json(url: &str, keys: &[&str]) -> Json {
+    let out = Command::new(bin())
+        .args(["keys", "--url", url, "--json"])
+        .args(keys)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "naoforce keys failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn qi_python() -> Option<String> {
+    match std::env::var("NAOFORCE_QI_PYTHON") {
+        Ok(p) if !p.is_empty() => Some(p),
+        _ => {
+            if std::env::var("NAOFORCE_REQUIRE_QI").as_deref() == Ok("1") {
+                panic!("NAOFORCE_REQUIRE_QI=1 but NAOFORCE_QI_PYTHON is not set");
+            }
+            eprintln!("skipping the libqi-python part: NAOFORCE_QI_PYTHON is not set");
+            None
+        }
+    }
+}
+
+#[test]
+fn run_estimates_the_pull_and_publishes_to_ndjson_csv_and_almemory() {
+    let dir = tmpdir("main");
+    let csv = dir.join("est.csv");
+    let rec = repo().join("tests/data/sim/stand_pull_back_2N_100hz.csv");
+    let (_replay, url) = replay_at(&rec, "tcp://127.0.0.1:0", REPLAY_SPEED);
+    let mut run = run_daemon(
+        &url,
+        9.0,
+        &["--csv", csv.to_str().unwrap(), "--ndjson", "127.0.0.1:0"],
+    );
+    let addr = run
+        .line_starting("ndjson listening on ", Duration::from_secs(20))
+        .trim_start_matches("ndjson listening on ")
+        .to_string();
+    let sub = subscribe(&addr, Duration::from_secs(30));
+    let status = run.wait(Duration::from_secs(40));
+    assert!(status.success(), "run failed: {}", run.stderr());
+    let summary = summary_of(&run.rest());
+    let lines = sub.join().unwrap();
+
+    // health
+    let h = &summary["summary"];
+    assert_eq!(h["scope"], "run");
+    assert!(h["estimates"].as_u64().unwrap() > 400, "{h}");
+    assert_eq!(h["reconnects"], 0, "{h}");
+    assert!(h["rtt_p50_ms"].as_f64().is_some(), "{h}");
+    assert!(h["almemory_writes"].as_u64().unwrap() > 400, "{h}");
+    assert_eq!(h["almemory_errors"], 0, "{h}");
+
+    // NDJSON: one line per estimate (the subscriber connected right after start)
+    assert!(lines.len() > 400, "only {} NDJSON lines", lines.len());
+    let first = &lines[0];
+    for k in [
+        "tick",
+        "time_s",
+        "force_x_n",
+        "force_y_n",
+        "support",
+        "walking",
+        "estimate",
+    ] {
+        assert!(first.get(k).is_some(), "NDJSON line lacks {k}: {first}");
+    }
+    assert!(first["estimate"].get("zmp_measured_x_m").is_some());
+    assert!(
+        lines.iter().any(|l| l.get("health").is_some()),
+        "no health in the stream"
+    );
+    // after settling: within 20 % of the pull
+    let settled: Vec<&Json> = lines
+        .iter()
+        .filter(|l| f(&l["time_s"]) > SETTLED_FROM_S && f(&l["time_s"]) < SETTLED_TO_S)
+        .collect();
+    assert!(settled.len() > 200, "{} settled lines", settled.len());
+    for l in &settled {
+        let fx = f(&l["force_x_n"]);
+        assert!(
+            (fx - PULL_X_N).abs() <= 0.2 * PULL_X_N.abs(),
+            "NDJSON force_x_n {fx} not within 20 % of {PULL_X_N} at t = {}",
+            l["time_s"]
+        );
+        assert!(f(&l["force_y_n"]).abs() < 0.4, "{l}");
+    }
+    // CSV: the `naoforce estimate` columns, estimates within 20 % after settling
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut rows = text.lines();
+    assert_eq!(
+        rows.next().unwrap(),
+        naoforce_observer::Estimate::CSV_HEADER
+    );
+    let rows: Vec<Vec<f64>> = rows
+        .map(|r| {
+            r.split(',')
+                .map(|c| c.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    assert!(rows.len() > 200);
+    let settled_rows: Vec<&Vec<f64>> = rows
+        .iter()
+        .filter(|r| r[0] > SETTLED_FROM_S && r[0] < SETTLED_TO_S)
+        .collect();
+    assert!(settled_rows.len() > 200);
+    for r in settled_rows {
+        assert!(
+            (r[1] - PULL_X_N).abs() <= 0.4,
+            "CSV force_x_n {} at {}",
+            r[1],
+            r[0]
+        );
+    }
+
+    // ALMemory write-back, read from the replay server with our client
+    let last = lines.last().unwrap();
+    let kv = keys_json(
+        &url,
+        &[
+            "NaoForce/Force/X",
+            "NaoForce/Force/Y",
+            "NaoForce/Support",
+            "NaoForce/Walking",
+            "NaoForce/Tick",
+        ],
+    );
+    let x = f(&kv["NaoForce/Force/X"]);
+    assert!((x - PULL_X_N).abs() <= 0.4, "NaoForce/Force/X = {x}");
+    assert!(
+        (x - f(&last["force_x_n"])).abs() < 0.05,
+        "write-back {x} vs stream {last}"
+    );
+    assert_eq!(kv["NaoForce/Support"], "double");
+    assert_eq!(kv["NaoForce/Walking"], 0);
+    assert!(kv["NaoForce/Tick"].as_i64().unwrap() > 200);
+
+    // … and with the real libqi
+    if let Some(py) = qi_python() {
+        let out = Command::new(py)
+            .arg(repo().join("tests/peers/run_readback.py"))
+            .args(["--url", &url])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "libqi client failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: Json = serde_json::from_slice(&out.stdout).unwrap();
+        let px = f(&v["values"]["NaoForce/Force/X"]);
+        assert!((px - x).abs() < 1e-4, "libqi sees {px}, we see {x}");
+        assert!((f(&v["getData_x"]) - x).abs() < 1e-4, "{v}");
+        assert_eq!(v["values"]["NaoForce/Support"], "double");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn libqi_sees_the_estimate_change_live() {
+    let Some(py) = qi_python() else { return };
+    let (_replay, url) = replay("tcp://127.0.0.1:0");
+    let mut run = run_daemon(&url, 4.0, &["--ndjson", "off"]);
+    // watch while the daemon writes
+    std::thread::sleep(Duration::from_millis(1500));
+    let out = Command::new(py)
+        .arg(repo().join("tests/peers/run_readback.py"))
+        .args(["--url", &url, "--watch-seconds", "1.5"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Json = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        run.wait(Duration::from_secs(30)).success(),
+        "{}",
+        run.stderr()
+    );
+    let tick = v["values"]["NaoForce/Tick"].as_i64().unwrap_or(0);
+    assert!(tick > 60, "libqi read tick {tick}: {v}");
+}
+
+#[test]
+fn run_survives_the_robot_going_away_and_resumes() {
+    let (replay1, url) = replay("tcp://127.0.0.1:0");
+    let mut run = run_daemon(&url, 9.0, &["--ndjson", "127.0.0.1:0"]);
+    let addr = run
+        .line_starting("ndjson listening on ", Duration::from_secs(20))
+        .trim_start_matches("ndjson listening on ")
+        .to_string();
+    let sub = subscribe(&addr, Duration::from_secs(40));
+    std::thread::sleep(Duration::from_millis(2500));
+    drop(replay1); // the robot goes away (killed)
+    let gone_at = Instant::now();
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(
+        run.child.try_wait().unwrap().is_none(),
+        "run exited while the robot was away"
+    );
+    let (_replay2, url2) = replay(&url); // back, same port
+    assert_eq!(url2, url);
+    let back_after = gone_at.elapsed();
+    let status = run.wait(Duration::from_secs(40));
+    assert!(status.success(), "{}", run.stderr());
+    let h = summary_of(&run.rest())["summary"].clone();
+    let lines = sub.join().unwrap();
+    assert_eq!(h["reconnects"], 1, "{h}");
+    assert_eq!(h["connected"], true, "{h}");
+    // ~3 s of 60 Hz ticks without data
+    assert!(h["missed_ticks"].as_u64().unwrap() >= 120, "{h}");
+    assert!(h["offline_ticks"].as_u64().unwrap() + h["late_skipped_ticks"].as_u64().unwrap() > 0);
+    // estimates resumed: stream lines well after the restart
+    let t_last = f(&lines.last().unwrap()["time_s"]);
+    assert!(
+        t_last > 2.5 + back_after.as_secs_f64() + 1.0,
+        "no estimates after the restart (last at {t_last} s)"
+    );
+    let resumed = lines
+        .iter()
+        .filter(|l| f(&l["time_s"]) > 2.5 + back_after.as_secs_f64() + 0.5)
+        .count();
+    assert!(resumed > 60, "only {resumed} estimates after the restart");
+    assert!(
+        lines
+            .windows(2)
+            .all(|w| f(&w[1]["time_s"]) > f(&w[0]["time_s"]))
+    );
+    let stderr = run.stderr();
+    assert!(
+        stderr.contains("connection lost") || stderr.contains("reconnect"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_subscriber_that_never_reads_does_not_slow_the_loop() {
+    let (_replay, url) = replay("tcp://127.0.0.1:0");
+    let mut run = run_daemon(&url, 4.0, &["--ndjson", "127.0.0.1:0"]);
+    let addr = run
+        .line_starting("ndjson listening on ", Duration::from_secs(20))
+        .trim_start_matches("ndjson listening on ")
+        .to_string();
+    // three subscribers that never read, one that does
+    let stuck: Vec<TcpStream> = (0..3).map(|_| TcpStream::connect(&addr).unwrap()).collect();
+    let good = subscribe(&addr, Duration::from_secs(30));
+    let status = run.wait(Duration::from_secs(30));
+    assert!(status.success(), "{}", run.stderr());
+    drop(stuck);
+    let h = summary_of(&run.rest())["summary"].clone();
+    let lines = good.join().unwrap();
+    let ticks = h["ticks"].as_u64().unwrap();
+    let estimates = h["estimates"].as_u64().unwrap();
+    // 4 s at 16.7 ms is 239 due times
+    assert!(ticks >= 220, "{h}");
+    assert!(h["late_skipped_ticks"].as_u64().unwrap() <= 12, "{h}");
+    assert!(
+        lines.len() as u64 + 5 >= estimates,
+        "{} lines for {estimates} estimates",
+        lines.len()
+    );
+}
+
+fn config_error(args: &[&str]) -> String {
+    let out = Command::new(bin()).args(args).output().unwrap();
+    assert!(!out.status.success(), "expected failure for {args:?}");
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
+    assert!(err.starts_with("naoforce: error: "), "{err}");
+    err
+}
+
+#[test]
+fn config_errors_are_one_clear_line() {
+    let dir = tmpdir("cfg");
+    let missing = dir.join("nope.toml");
+    let e = config_error(&[
+        "run",
+        "--config",
+        missing.to_str().unwrap(),
+        "--duration",
+        "1",
+    ]);
+    assert!(e.contains("nope.toml"), "{e}");
+
+    let unknown = dir.join("unknown.toml");
+    std::fs::write(
+        &unknown,
+        "extends = \"nao-v5\"\n\n[robot]\nurll = \"tcp://x\"\n",
+    )
+    .unwrap();
+    let e = config_error(&[
+        "run",
+        "--config",
+        unknown.to_str().unwrap(),
+        "--duration",
+        "1",
+    ]);
+    assert!(e.contains("urll") && e.contains("unknown.toml:4"), "{e}");
+
+    let wrong = dir.join("wrong.toml");
+    std::fs::write(&wrong, "extends = \"nao-v5\"\n[robot]\nperiod = 5\n").unwrap();
+    let e = config_error(&[
+        "run",
+        "--config",
+        wrong.to_str().unwrap(),
+        "--duration",
+        "1",
+    ]);
+    assert!(e.contains("wrong.toml:3") && e.contains("duration"), "{e}");
+
+    let e = config_error(&["run", "--config", "nao-v5", "--url", "http://nao:80"]);
+    assert!(e.contains("http://nao:80"), "{e}");
+
+    let e = config_error(&["run", "--config", "nao-v5", "--duration", "soon"]);
+    assert!(e.contains("--duration"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sigterm_finishes_cleanly_with_exit_0_and_a_complete_csv() {
+    let dir = tmpdir("sig");
+    let csv = dir.join("est.csv");
+    let (_replay, url) = replay("tcp://127.0.0.1:0");
+    let mut run = Proc::spawn(
+        "run",
+        &[
+            "run",
+            "--config",
+            "nao-v5",
+            "--url",
+            &url,
+            "--ndjson",
+            "127.0.0.1:0",
+            "--csv",
+            csv.to_str().unwrap(),
+        ],
+    );
+    run.line_starting("ndjson listening on ", Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = run.child.id().to_string();
+    let st = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    assert!(st.success());
+    let status = run.wait(Duration::from_secs(10));
+    assert!(status.success(), "exit {status:?}: {}", run.stderr());
+    let h = summary_of(&run.rest())["summary"].clone();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(text.ends_with('\n'));
+    let rows = text.lines().count() as u64 - 1;
+    assert_eq!(
+        rows,
+        h["estimates"].as_u64().unwrap(),
+        "every estimate is in the CSV"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
