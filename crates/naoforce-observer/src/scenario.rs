@@ -30,6 +30,10 @@
 //! between the cells of a foot while stepping; 25 N clipping of every cell; 12-bit joint
 //! encoder quantisation.
 
+// Numeric code over small fixed arrays: index loops read like the equations, and the
+// `!(x > 0.0)` checks are deliberate (they also reject NaN).
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 use naoforce_kinematics::{JointAngles, Point, RobotModel, Torso};
 
 /// NAOqi "Body" joint order (26 names), as in the simulated sessions.
@@ -400,7 +404,8 @@ impl ScenarioConfig {
             _ => 1.0,
         };
         let f = self.force_n * scale / norm;
-        [f * dx, f * dy]
+        // `+ 0.0` turns −0 into 0.
+        [f * dx + 0.0, f * dy + 0.0]
     }
 
     fn check(&self) -> Result<(), ScenarioError> {
@@ -846,32 +851,37 @@ impl<'m> Generator<'m> {
         }
     }
 
-    /// Nominal lateral CoP of the stepping pattern (decides the support phases), m.
-    fn step_cop_nominal(&self, t: f64) -> f64 {
-        let w = std::f64::consts::TAU * self.cfg.gait_hz;
-        self.step_cop_amp_m * self.envelope(t) * (w * (t - self.cfg.gait_start_s)).sin()
-    }
-
-    /// Support phase and swing lift (0..1) of each foot at `t`.
+    /// Support phase and swing lift (0..1) of each foot at `t`. Stepping: the nominal lateral
+    /// CoP `P·sin φ` decides — single support on a foot while it is beyond ±3 cm, i.e.
+    /// inside that foot's cells; the swing foot rises and falls as `sin²` over that window.
     fn phase(&self, t: f64) -> (Support, [f64; 2]) {
+        const SINGLE_M: f64 = 0.03;
         if self.cfg.kind != ScenarioKind::Stepping {
             return (Support::Double, [0.0, 0.0]);
         }
-        const SINGLE_M: f64 = 0.03;
-        let p = self.step_cop_nominal(t);
-        let s = ((p.abs() - SINGLE_M) / (self.step_cop_amp_m - SINGLE_M)).clamp(0.0, 1.0);
-        if p.abs() <= SINGLE_M {
-            (Support::Double, [0.0, 0.0])
-        } else if p > 0.0 {
-            (Support::Left, [0.0, smoothstep(s)])
+        let amp = self.step_cop_amp_m * self.envelope(t);
+        if amp <= SINGLE_M || t < self.cfg.gait_start_s {
+            return (Support::Double, [0.0, 0.0]);
+        }
+        let phi = (std::f64::consts::TAU * self.cfg.gait_hz * (t - self.cfg.gait_start_s))
+            .rem_euclid(std::f64::consts::TAU);
+        let phi1 = (SINGLE_M / amp).asin();
+        let pi = std::f64::consts::PI;
+        let window = pi - 2.0 * phi1;
+        let bump = |x: f64| (pi * (x / window)).sin().powi(2);
+        if phi > phi1 && phi < pi - phi1 {
+            (Support::Left, [0.0, bump(phi - phi1)])
+        } else if phi > pi + phi1 && phi < 2.0 * pi - phi1 {
+            (Support::Right, [bump(phi - pi - phi1), 0.0])
         } else {
-            (Support::Right, [smoothstep(s), 0.0])
+            (Support::Double, [0.0, 0.0])
         }
     }
 
     /// Set the joint angles for unknowns `u` and swing lifts.
     fn set_angles(&mut self, u: [f64; 2], lift: [f64; 2]) {
-        const LIFT_RAD: f64 = 0.3;
+        // About 1.2 cm of foot clearance at the top of the swing.
+        const LIFT_RAD: f64 = 0.12;
         self.angles.clone_from(&self.base);
         let h = &self.handles;
         for side in 0..2 {
@@ -1125,7 +1135,7 @@ impl<'m> Generator<'m> {
         let mut sensors = vec![0.0; SENSOR_JOINTS + BODY_JOINTS.len()];
         for foot in 0..2 {
             let since = t - self.last_land_s[foot];
-            let spike = if since >= 0.0 && since < 0.2 {
+            let spike = if (0.0..0.2).contains(&since) {
                 noise.landing_spike_n * (-since / 0.03).exp()
             } else {
                 0.0

@@ -5,8 +5,8 @@
 //! - **onset**: the first sample where the true force is non-zero;
 //! - **segment**: the longest run of samples over which the true force on the axis is constant
 //!   and non-zero (a step: onset → end; a ramp: ramp end → end; an impulse: the push itself);
-//! - **steady-state error**: (mean estimate − true) / |true| in %, over the second half of the
-//!   segment (only when the segment lasts at least [`MIN_STEADY_SEGMENT_S`]);
+//! - **steady-state error**: (mean estimate − true) / true in %, over the second half of the
+//!   segment (negative: the estimate's magnitude is too small) (only when the segment lasts at least [`MIN_STEADY_SEGMENT_S`]);
 //! - **settling time to ±20 % / ±10 %**: from the segment start to the first sample after which
 //!   the estimate stays within ±20 % / ±10 % of the true value until the segment ends
 //!   (`None`: never);
@@ -80,7 +80,7 @@ pub struct AxisScore {
     /// Mean and standard deviation of the estimate over the steady-state window, N.
     pub steady_mean_n: Option<f64>,
     pub steady_sd_n: Option<f64>,
-    /// Signed steady-state error, %.
+    /// Steady-state error (mean − true) / true, % (negative: magnitude too small).
     pub steady_error_pct: Option<f64>,
     /// Settling time to ±20 % / ±10 % after the segment start, s.
     pub settle_20_s: Option<f64>,
@@ -192,7 +192,7 @@ pub fn score_with(estimate: &ForceSeries, truth: &ForceSeries, threshold_n: f64)
             segment_end_s: t[b],
             steady_mean_n: steady.map(|s| s.0),
             steady_sd_n: steady.map(|s| s.1),
-            steady_error_pct: steady.map(|s| (s.0 - f_true) / f_true.abs() * 100.0),
+            steady_error_pct: steady.map(|s| (s.0 - f_true) / f_true * 100.0),
             settle_20_s: settle(0.2),
             settle_10_s: settle(0.1),
         });
