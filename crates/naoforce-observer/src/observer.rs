@@ -140,6 +140,8 @@ pub struct Observer {
     log_cutoff: f64,
     started: bool,
     last: Estimate,
+    last_joints: JointAngles,
+    last_kin: Option<naoforce_kinematics::BodyKinematics>,
 }
 
 impl Observer {
@@ -157,7 +159,10 @@ impl Observer {
             });
         }
         let log_cutoff = initial_cutoff(config).ln();
+        let last_joints = model.zero_angles();
         Ok(Self {
+            last_joints,
+            last_kin: None,
             config: config.clone(),
             model,
             mass_kg,
@@ -224,6 +229,7 @@ impl Observer {
         self.log_cutoff = initial_cutoff(&self.config).ln();
         self.started = false;
         self.last = Estimate::default();
+        self.last_kin = None;
     }
 
     /// Process one tick.
@@ -341,7 +347,21 @@ impl Observer {
         }
 
         // Kinematics: everything in the torso frame, then rotated into the ground frame.
-        let kin = self.model.solve(&sample.joints);
+        // NAO encoders are quantised: while standing the joints often repeat exactly, and the
+        // kinematics need not be solved again.
+        let kin = match self.last_kin {
+            Some(k) if self.last_joints.as_slice() == sample.joints.as_slice() => k,
+            _ => {
+                let k = self.model.solve(&sample.joints);
+                if self.last_joints.len() == sample.joints.len() {
+                    self.last_joints
+                        .as_mut_slice()
+                        .copy_from_slice(sample.joints.as_slice());
+                    self.last_kin = Some(k);
+                }
+                k
+            }
+        };
         let l_sole = kin.left_sole_in_torso.translation_m();
         let r_sole = kin.right_sole_in_torso.translation_m();
         let l_sole_g = mat_vec(&tilt, [l_sole.x, l_sole.y, l_sole.z]);
@@ -459,6 +479,7 @@ impl Observer {
             Some(p) => {
                 diff = [p[0] - model_x, p[1] - model_y];
                 match cfg.kalman.tilt_source {
+                    _ if cfg.estimator == EstimatorKind::LowPass => {}
                     TiltSource::Imu => {
                         for (axis, m) in kf_meas.iter_mut().enumerate() {
                             *m = [

@@ -159,6 +159,8 @@ pub fn deadband(x: f64, band: f64) -> f64 {
 pub struct LowPass {
     state: f64,
     initialised: bool,
+    // Memo of the last (cutoff, period) → α (saves an exp per step at a fixed rate).
+    memo: (f64, f64, f64),
 }
 
 impl LowPass {
@@ -178,7 +180,14 @@ impl LowPass {
             self.state = x;
             self.initialised = true;
         } else {
-            self.state += Self::alpha(cutoff_hz, period_s) * (x - self.state);
+            let alpha = if self.memo.0 == cutoff_hz && self.memo.1 == period_s {
+                self.memo.2
+            } else {
+                let a = Self::alpha(cutoff_hz, period_s);
+                self.memo = (cutoff_hz, period_s, a);
+                a
+            };
+            self.state += alpha * (x - self.state);
         }
         self.state
     }
