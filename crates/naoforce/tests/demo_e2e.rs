@@ -64,5 +64,7 @@ fn demo_runs_end_to_end_and_writes_its_outputs() {
         "{} CSV lines",
         csv.lines().count()
     );
+    let svg = std::fs::read_to_string(out_dir.join("estimate.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("</svg>"), "not an SVG");
     let _ = std::fs::remove_dir_all(&out_dir);
 }

@@ -14,7 +14,7 @@ use crate::daemon::run_loop::{LoopOptions, Pipeline as _, run_daemon};
 use crate::daemon::service::{build_sinks, stop_on_signals};
 use crate::daemon::sinks_config::SinksConfig;
 use anyhow::Context as _;
-use naoforce_observer::Estimate;
+use naoforce_observer::score::ForceSeries;
 use naoforce_transport::recording::Recording;
 use naoforce_transport::replay::{ReplayBackend, ReplayOptions};
 use naoforce_transport::server::{Server, ServerConfig};
@@ -57,25 +57,20 @@ pub fn tail_mean(times: &[f64], values: &[f64], window_s: f64) -> Option<f64> {
     (n > 0).then(|| sum / n as f64)
 }
 
-struct Truth {
-    times: Vec<f64>,
-    fx: Vec<f64>,
-    fy: Vec<f64>,
-}
-
-fn truth() -> anyhow::Result<Truth> {
+fn truth() -> anyhow::Result<ForceSeries> {
     let rec = Recording::read(TRUTH_CSV.as_bytes(), "bundled truth")?;
-    let cx = rec.column("fext_x_N").context("truth has no fext_x_N")?;
-    let cy = rec.column("fext_y_N").context("truth has no fext_y_N")?;
-    let mut t = Truth {
-        times: vec![],
-        fx: vec![],
-        fy: vec![],
-    };
+    let cols = rec.require_columns(&["fext_x_N", "fext_y_N"])?;
+    let mut t = ForceSeries::default();
     for r in 0..rec.len() {
-        t.times.push(rec.time_s(r).unwrap_or(f64::NAN));
-        t.fx.push(rec.value(r, cx).unwrap_or(f64::NAN));
-        t.fy.push(rec.value(r, cy).unwrap_or(f64::NAN));
+        t.push(
+            rec.time_s(r).unwrap_or(f64::NAN),
+            cols.first()
+                .and_then(|&c| rec.value(r, c))
+                .unwrap_or(f64::NAN),
+            cols.get(1)
+                .and_then(|&c| rec.value(r, c))
+                .unwrap_or(f64::NAN),
+        );
     }
     Ok(t)
 }
@@ -201,9 +196,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let fy: Vec<f64> = estimates.iter().map(|e| e.force_y_n).collect();
     let end_s = times.last().copied().unwrap_or(0.0);
     let window_s = 1.0f64.min(end_s / 2.0);
-    let truth_end: Vec<f64> = truth.times.iter().map(|t| t.min(end_s)).collect();
-    let tx = tail_mean(&truth_end, &truth.fx, window_s);
-    let ty = tail_mean(&truth_end, &truth.fy, window_s);
+    // the truth over the part of the session that was replayed
+    let truth_end: Vec<f64> = truth.time_s.iter().map(|t| t.min(end_s)).collect();
+    let tx = tail_mean(&truth_end, &truth.x_n, window_s);
+    let ty = tail_mean(&truth_end, &truth.y_n, window_s);
     let ex = tail_mean(&times, &fx, window_s);
     let ey = tail_mean(&times, &fy, window_s);
     println!(
@@ -233,10 +229,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
     }
     println!("wrote {}", csv_path.display());
-    match write_plot(&plot_path, &estimates) {
-        Ok(()) => println!("wrote {}", plot_path.display()),
-        Err(e) => println!("no plot: {e:#}"),
-    }
+    let svg = super::estimate::plot_svg(
+        &estimates,
+        Some(&truth),
+        "naoforce demo: NAO V5 standing, 2 N pull backwards from t = 1 s",
+    );
+    std::fs::write(&plot_path, svg)
+        .with_context(|| format!("failed to write {}", plot_path.display()))?;
+    println!("wrote {}", plot_path.display());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -253,10 +253,6 @@ async fn read_back(url: &str) -> Option<(f64, f64)> {
     let x = v.first()?.as_ref()?.as_f64()?;
     let y = v.get(1)?.as_ref()?.as_f64()?;
     Some((x, y))
-}
-
-fn write_plot(_path: &Path, _estimates: &[Estimate]) -> anyhow::Result<()> {
-    anyhow::bail!("the plot is not available in this build")
 }
 
 #[cfg(test)]
@@ -277,6 +273,6 @@ mod tests {
         let rec = Recording::read(SESSION_CSV.as_bytes(), SESSION_NAME).unwrap();
         assert!(rec.duration_s() > 3.0);
         let t = truth().unwrap();
-        assert!((t.fx.last().unwrap() + 2.0).abs() < 1e-9);
+        assert!((t.x_n.last().unwrap() + 2.0).abs() < 1e-9);
     }
 }
