@@ -1,0 +1,282 @@
+//! `naoforce estimate` on recorded sessions: one row per input row, score with --truth, the SVG
+//! figure, and one-line errors for missing columns and malformed files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn naoforce(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_naoforce"))
+        .args(args)
+        .env_remove("NAOFORCE_LOG")
+        .output()
+        .expect("run naoforce")
+}
+
+fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel)
+}
+
+fn sim(name: &str) -> PathBuf {
+    repo(&format!("tests/data/sim/{name}"))
+}
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("naoforce-estimate-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "status {:?}, stderr: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+fn one_line_error(out: &Output) -> String {
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr.clone()).unwrap();
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "stderr: {err}");
+    assert!(lines[0].starts_with("naoforce: error: "), "{err}");
+    lines[0].to_string()
+}
+
+/// Data lines of a CSV (no `#` lines, no header).
+fn data_lines(text: &str) -> Vec<&str> {
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .skip(1)
+        .collect()
+}
+
+fn column(text: &str, name: &str) -> Vec<f64> {
+    let header = text.lines().find(|l| !l.starts_with('#')).unwrap();
+    let idx = header.split(',').position(|c| c == name).unwrap();
+    data_lines(text)
+        .iter()
+        .map(|l| l.split(',').nth(idx).unwrap().parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn estimates_a_sim_session_row_by_row_with_score_and_plot() {
+    let d = tmpdir("sim");
+    let est = d.join("est.csv");
+    let svg = d.join("fig.svg");
+    let input = sim("stand_pull_back_2N_60hz.csv");
+    let stdout = ok(&naoforce(&[
+        "estimate",
+        "--config",
+        repo("config/nao-v5.toml").to_str().unwrap(),
+        "--recording",
+        input.to_str().unwrap(),
+        "--out",
+        est.to_str().unwrap(),
+        "--plot",
+        svg.to_str().unwrap(),
+        "--truth",
+        sim("stand_pull_back_2N_60hz.truth.csv").to_str().unwrap(),
+    ]));
+    let text = std::fs::read_to_string(&est).unwrap();
+    let input_text = std::fs::read_to_string(&input).unwrap();
+    assert!(
+        text.starts_with("time_s,force_x_n,force_y_n,"),
+        "{}",
+        &text[..80]
+    );
+    assert_eq!(data_lines(&text).len(), data_lines(&input_text).len());
+    assert_eq!(data_lines(&text).len(), 360);
+    // Times are copied from the input.
+    let t_in = column(&input_text, "time_s");
+    let t_out = column(&text, "time_s");
+    assert!(t_in.iter().zip(&t_out).all(|(a, b)| (a - b).abs() < 1e-4));
+    // A backward pull: negative force_x_n at the end, nothing before the pull (t < 1 s).
+    let fx = column(&text, "force_x_n");
+    let tail = &fx[fx.len() - 60..];
+    let mean = tail.iter().sum::<f64>() / tail.len() as f64;
+    assert!(mean < -1.0 && mean > -3.0, "steady Fx {mean}");
+    assert!(fx[..55].iter().all(|f| f.abs() < 0.5), "{:?}", &fx[..55]);
+    // The score table.
+    assert!(
+        stdout.contains("axis") && stdout.contains("settle20_s"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("false detections before the force"),
+        "{stdout}"
+    );
+    // The figure.
+    let svg = std::fs::read_to_string(&svg).unwrap();
+    assert!(svg.starts_with("<svg xmlns=\"http://www.w3.org/2000/svg\""));
+    assert!(svg.trim_end().ends_with("</svg>"));
+    for label in [
+        "measured ZMP (CoP)",
+        "model ZMP",
+        "filtered difference",
+        "estimated force",
+        "true force",
+    ] {
+        assert!(svg.contains(label), "missing {label}");
+    }
+    assert_eq!(
+        svg.matches("<path d=\"M").count(),
+        2 * (2 + 1 + 2),
+        "one path per line"
+    );
+}
+
+#[test]
+fn json_score_with_truth() {
+    let d = tmpdir("json");
+    let est = d.join("est.csv");
+    let stdout = ok(&naoforce(&[
+        "estimate",
+        "--config",
+        "nao-v5",
+        "--recording",
+        sim("stand_pull_lat_2N_60hz.csv").to_str().unwrap(),
+        "--out",
+        est.to_str().unwrap(),
+        "--truth",
+        sim("stand_pull_lat_2N_60hz.truth.csv").to_str().unwrap(),
+        "--json",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["samples"], 360);
+    assert_eq!(v["axes"][0]["axis"], "y");
+    assert_eq!(v["axes"][0]["true_n"], 2.0);
+    assert!(v["axes"][0]["steady_error_pct"].is_number());
+}
+
+#[test]
+fn missing_required_column_is_named() {
+    let d = tmpdir("missing");
+    let text = std::fs::read_to_string(sim("stand_pull_back_2N_60hz.csv")).unwrap();
+    let drop = "Device/SubDeviceList/LKneePitch/Position/Sensor/Value";
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let idx = header.iter().position(|c| *c == drop).unwrap();
+    let cut: String = text
+        .lines()
+        .map(|l| {
+            let mut cells: Vec<&str> = l.split(',').collect();
+            cells.remove(idx);
+            cells.join(",") + "\n"
+        })
+        .collect();
+    let p = d.join("cut.csv");
+    std::fs::write(&p, cut).unwrap();
+    let line = one_line_error(&naoforce(&[
+        "estimate",
+        "--config",
+        "nao-v5",
+        "--recording",
+        p.to_str().unwrap(),
+        "--out",
+        d.join("o.csv").to_str().unwrap(),
+    ]));
+    assert!(
+        line.contains(&format!(
+            "{}: missing required column `{drop}`",
+            p.display()
+        )),
+        "{line}"
+    );
+}
+
+#[test]
+fn malformed_value_reports_file_and_line() {
+    let d = tmpdir("malformed");
+    let text = std::fs::read_to_string(sim("stand_pull_back_2N_60hz.csv")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    // Line 101 of the file (the header is line 1): a value that is not a number.
+    lines[100] = lines[100].replacen(",0.", ",0.x", 1);
+    let p = d.join("bad.csv");
+    std::fs::write(&p, lines.join("\n") + "\n").unwrap();
+    let line = one_line_error(&naoforce(&[
+        "estimate",
+        "--config",
+        "nao-v5",
+        "--recording",
+        p.to_str().unwrap(),
+        "--out",
+        d.join("o.csv").to_str().unwrap(),
+    ]));
+    assert!(
+        line.contains(&format!("{}:101: value", p.display())),
+        "{line}"
+    );
+    assert!(line.contains("is not a number"), "{line}");
+}
+
+#[test]
+fn truncated_last_line_and_empty_cells_still_estimate() {
+    let d = tmpdir("trunc");
+    let text = std::fs::read_to_string(sim("sway_1Hz_60hz.csv")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    // An empty cell in row 50 (held from the previous row) ...
+    let mut cells: Vec<String> = lines[50].split(',').map(String::from).collect();
+    cells[3] = String::new();
+    lines[50] = cells.join(",");
+    let complete = lines.len() - 1;
+    let mut body = lines.join("\n") + "\n";
+    // ... and a row cut in the middle, as a kill -9 during a write leaves it.
+    let last = lines[complete].clone();
+    body.push_str(&last[..last.len() / 2]);
+    let p = d.join("trunc.csv");
+    std::fs::write(&p, body).unwrap();
+    let out = naoforce(&[
+        "--log",
+        "warn",
+        "estimate",
+        "--config",
+        "nao-v5",
+        "--recording",
+        p.to_str().unwrap(),
+        "--out",
+        d.join("o.csv").to_str().unwrap(),
+    ]);
+    ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("ignoring truncated last line"), "{err}");
+    assert!(err.contains("missing values"), "{err}");
+    let est = std::fs::read_to_string(d.join("o.csv")).unwrap();
+    assert_eq!(data_lines(&est).len(), complete);
+}
+
+#[test]
+fn missing_config_and_recording_are_one_line_errors() {
+    let d = tmpdir("files");
+    let line = one_line_error(&naoforce(&[
+        "estimate",
+        "--config",
+        "/nonexistent/robot.toml",
+        "--recording",
+        sim("sway_1Hz_60hz.csv").to_str().unwrap(),
+        "--out",
+        d.join("o.csv").to_str().unwrap(),
+    ]));
+    assert!(
+        line.contains("failed to read config /nonexistent/robot.toml"),
+        "{line}"
+    );
+    let line = one_line_error(&naoforce(&[
+        "estimate",
+        "--config",
+        "nao-v5",
+        "--recording",
+        "/nonexistent/session.csv",
+        "--out",
+        d.join("o.csv").to_str().unwrap(),
+    ]));
+    assert!(
+        line.contains("/nonexistent/session.csv: No such file"),
+        "{line}"
+    );
+}
