@@ -9,7 +9,8 @@
 //! `p` ([`Recording::row_at_time`]: the last row whose time is `<= first + p`).
 //!
 //! * Without `--loop`, after the last row the replay keeps serving the last row (and logs that
-//!   once, at the first read past the end).
+//!   once, at the first read past the end, as a warning so that it shows at the default log
+//!   level).
 //! * With `--loop`, the position wraps with a period of `duration + one mean row spacing`, so
 //!   the last row is in force for one sample period like every other row, then the first row
 //!   comes again.
@@ -255,7 +256,7 @@ impl ReplayBackend {
             .clock
             .position(now.saturating_duration_since(self.started));
         if pos.past_end && !self.end_logged.swap(true, Ordering::Relaxed) {
-            tracing::info!(
+            tracing::warn!(
                 recording = self.recording.source_name(),
                 duration_s = self.recording.duration_s(),
                 "end of the recording reached: serving its last row from now on (use --loop to start over)"

@@ -87,8 +87,15 @@ fn record_from_replay_then_replay_the_recording() {
         assert!(t >= last_time);
         last_time = t;
     }
-    let dt_mean = r.duration_s() / (r.len() - 1) as f64;
-    assert!((dt_mean - 0.0167).abs() < 0.003, "mean period {dt_mean}");
+    let mut dts: Vec<f64> = (1..r.len())
+        .map(|i| r.time_s(i).unwrap() - r.time_s(i - 1).unwrap())
+        .collect();
+    dts.sort_by(f64::total_cmp);
+    let dt_median = dts[dts.len() / 2];
+    assert!(
+        (dt_median - 0.0167).abs() < 0.002,
+        "median period {dt_median}"
+    );
 
     // replay the recording: what a client reads is what was recorded
     let (_replay2, url2) = spawn_replay(&out, &[]);

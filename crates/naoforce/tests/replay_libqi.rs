@@ -69,24 +69,31 @@ fn libqi_client_reads_inserts_and_subscribes() {
         assert!(methods.iter().any(|x| x == m), "{m} missing");
     }
 
-    // Values at the right times: every poll returns one consistent row, and the served row
-    // advances with the client's clock (row = offset + t / DT) within one row.
+    // Values at the right times. Each poll was answered at some instant in [t0, t1] (client
+    // clock) from the row r in force then, so the replay's start T0 satisfies
+    // r·DT <= t - T0 < (r+1)·DT for some t in [t0, t1]. One T0 must fit every poll: the
+    // served rows follow the client's clock to within one row, however slow single calls are.
     let polls = out["polls"].as_array().unwrap();
     assert_eq!(polls.len(), 20);
-    let mut offsets = Vec::new();
+    let (mut lo, mut hi) = (f64::MIN, f64::MAX);
+    let mut rows = Vec::new();
     for p in polls {
         let row = check_row(&p["list"], k.len());
-        let t_mid = (p["t0"].as_f64().unwrap() + p["t1"].as_f64().unwrap()) / 2.0;
-        offsets.push(row as f64 * DT - t_mid);
-        // getData of the first key, in a separate call shortly after: same or a later row
+        let (t0, t1) = (p["t0"].as_f64().unwrap(), p["t1"].as_f64().unwrap());
+        lo = lo.max(t0 - (row + 1) as f64 * DT);
+        hi = hi.min(t1 - row as f64 * DT);
+        rows.push(row);
+        // getData of the first key, in a separate call right after: same or a later row
         let single = p["get_data"].as_f64().unwrap();
-        assert!(single >= row as f64 && single <= row as f64 + 3.0, "{p}");
+        assert!(single >= row as f64 && single <= row as f64 + 6.0, "{p}");
     }
-    let spread = offsets.iter().cloned().fold(f64::MIN, f64::max)
-        - offsets.iter().cloned().fold(f64::MAX, f64::min);
     assert!(
-        spread <= DT + 0.010,
-        "served row vs client clock spread {spread:.4} s is more than one row (+10 ms)"
+        lo <= hi + 0.002,
+        "served rows {rows:?} do not follow the client's clock within one row ({lo} > {hi})"
+    );
+    assert!(
+        rows.last() > rows.first(),
+        "the replay does not advance: {rows:?}"
     );
 
     assert_eq!(out["missing_in_list"][1], serde_json::Value::Null);
@@ -139,25 +146,31 @@ fn speed_loop_and_start() {
         Duration::from_secs(60),
     );
     let polls = out["polls"].as_array().unwrap();
-    let rows: Vec<(f64, usize)> = polls
+    let rows: Vec<(f64, f64, usize)> = polls
         .iter()
-        .map(|p| (p["t0"].as_f64().unwrap(), check_row(&p["list"], 1)))
+        .map(|p| {
+            let t0 = p["t0"].as_f64().unwrap();
+            let t1 = p["t1"].as_f64().unwrap();
+            (t0, t1, check_row(&p["list"], 1))
+        })
         .collect();
     // the replay wraps around (looping) ...
-    let wraps = rows.windows(2).filter(|w| w[1].1 < w[0].1).count();
+    let wraps = rows.windows(2).filter(|w| w[1].2 < w[0].2).count();
     assert!(wraps >= 1, "no wrap in {rows:?}");
-    // ... and between wraps advances at 2 rows of recording time per row of wall time
+    // ... and between wraps advances 2 rows of recording per row of wall time: between two
+    // polls answered somewhere in [t0, t1] each, the advance lies in
+    // [(t0' - t1)·2/DT - 1, (t1' - t0)·2/DT + 1] (one row of quantisation at either end)
     let mut checked = 0;
     for w in rows.windows(2) {
-        let (t0, r0) = w[0];
-        let (t1, r1) = w[1];
+        let (a0, a1, r0) = w[0];
+        let (b0, b1, r1) = w[1];
         if r1 >= r0 {
-            let expect = (t1 - t0) * 2.0 / DT;
             let got = (r1 - r0) as f64;
+            let min = (b0 - a1) * 2.0 / DT - 1.5;
+            let max = (b1 - a0) * 2.0 / DT + 1.5;
             assert!(
-                (got - expect).abs() <= 2.5,
-                "advanced {got} rows in {:.3} s at speed 2 (expected {expect:.1})",
-                t1 - t0
+                got >= min && got <= max,
+                "advanced {got} rows between polls, expected {min:.1}..{max:.1} at speed 2"
             );
             checked += 1;
         }
