@@ -191,6 +191,7 @@ impl ObserverConfig {
         c.fsr.saturation_handling = SaturationHandling::None;
         c.gait.mode = GaitModeSetting::Standing;
         c.gait.standing_steady_cutoff_hz = c.gait.standing_cutoff_hz;
+        c.gait.walking_cycle_average = false;
         c.landing.enabled = false;
         c
     }
@@ -441,6 +442,10 @@ pub struct GaitConfig {
     pub change_threshold_n: f64,
     /// ... and back to the steady cutoff once they agree within this, N.
     pub release_threshold_n: f64,
+    /// While walking, average the ZMP difference over exactly one gait cycle (measured from
+    /// the support switches) — cancels the periodic model residual of the gait — instead of
+    /// only low-passing it.
+    pub walking_cycle_average: bool,
     /// Time the cutoff takes to move (geometrically) from one mode's value to the other's, s;
     /// 0 switches at once. The filter state is kept, so the hand-over makes no jump.
     pub transition_s: f64,
@@ -458,6 +463,7 @@ impl Default for GaitConfig {
             walking_steady_cutoff_hz: 0.6,
             change_threshold_n: 0.5,
             release_threshold_n: 0.1,
+            walking_cycle_average: true,
             transition_s: 0.5,
         }
     }

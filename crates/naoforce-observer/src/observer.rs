@@ -21,7 +21,7 @@ use crate::config::{
 use crate::estimate::{Estimate, GaitMode, QualityFlags, SupportFoot, SupportState};
 use crate::lipm_kalman::{LipmKalmanAxis, LipmNoise};
 use crate::pipeline::{
-    LowPass, SchmittTrigger, TwoSpeedLowPass, combine_cop, deadband, foot_cop,
+    CycleAverage, LowPass, SchmittTrigger, TwoSpeedLowPass, combine_cop, deadband, foot_cop,
     force_from_zmp_difference, imu_acceleration, mat_vec, model_zmp, torso_tilt,
 };
 
@@ -71,6 +71,7 @@ struct GaitDetector {
     next: usize,
     count: usize,
     walking: bool,
+    last_recent: usize,
 }
 
 impl GaitDetector {
@@ -80,7 +81,20 @@ impl GaitDetector {
             next: 0,
             count: 0,
             walking: false,
+            last_recent: 0,
         }
+    }
+
+    /// Gait cycle (left + right step): time between the last switch and the one two before.
+    fn period_s(&self) -> Option<f64> {
+        if self.count < 3 {
+            return None;
+        }
+        let idx = |back: usize| (self.next + SWITCH_HISTORY - back) % SWITCH_HISTORY;
+        let last = self.times.get(idx(1)).copied()?;
+        let before = self.times.get(idx(3)).copied()?;
+        let p = last - before;
+        (p.is_finite() && p > 0.0).then_some(p)
     }
 
     fn update(&mut self, now_s: f64, switched: bool, window_s: f64, to_walk: u32) -> bool {
@@ -96,6 +110,7 @@ impl GaitDetector {
             .iter()
             .filter(|&&t| now_s - t <= window_s && t <= now_s)
             .count();
+        self.last_recent = recent;
         if recent >= to_walk as usize {
             self.walking = true;
         } else if recent == 0 {
@@ -129,6 +144,8 @@ pub struct Observer {
     tare: Tare,
     low_pass: [TwoSpeedLowPass; 2],
     g_eff: LowPass,
+    cycle: [CycleAverage; 2],
+    cycle_weight: f64,
     kalman: [LipmKalmanAxis; 2],
     anchor_right: bool,
     last_time_s: Option<f64>,
@@ -174,6 +191,8 @@ impl Observer {
             },
             low_pass: [TwoSpeedLowPass::default(); 2],
             g_eff: LowPass::default(),
+            cycle: [CycleAverage::default(); 2],
+            cycle_weight: 0.0,
             kalman: [LipmKalmanAxis::default(); 2],
             anchor_right: false,
             last_time_s: None,
@@ -218,6 +237,8 @@ impl Observer {
         };
         self.low_pass = [TwoSpeedLowPass::default(); 2];
         self.g_eff = LowPass::default();
+        self.cycle = [CycleAverage::default(); 2];
+        self.cycle_weight = 0.0;
         self.kalman = [LipmKalmanAxis::default(); 2];
         self.anchor_right = false;
         self.last_time_s = None;
@@ -574,7 +595,7 @@ impl Observer {
         let n_to_m = lever / (self.mass_kg * g_eff);
         let mut tracking = false;
 
-        let filtered = match cfg.estimator {
+        let mut filtered = match cfg.estimator {
             EstimatorKind::LowPass => {
                 let mut out = [0.0; 2];
                 for ((o, lp), x) in out.iter_mut().zip(self.low_pass.iter_mut()).zip(input) {
@@ -657,6 +678,42 @@ impl Observer {
         }
         if self.tare.clamped {
             flags.set(QualityFlags::TARE_CLAMPED);
+        }
+
+        // Walking: gait-cycle average, blended in and out over `transition_s` (no jump).
+        if cfg.gait.walking_cycle_average {
+            let period = self.gait.period_s().filter(|p| (0.2..=5.0).contains(p));
+            let src = match cfg.estimator {
+                EstimatorKind::LowPass => input,
+                EstimatorKind::Kalman => filtered,
+            };
+            let mut avg = [0.0; 2];
+            let mut full = true;
+            for ((a, c), x) in avg.iter_mut().zip(self.cycle.iter_mut()).zip(src) {
+                if let Some(p) = period {
+                    c.set_window((p / dt).round() as usize);
+                }
+                *a = c.push(x);
+                full &= c.is_full();
+            }
+            let want = if gait_mode == GaitMode::Walking && period.is_some() && full {
+                1.0
+            } else {
+                0.0
+            };
+            let rate = if cfg.gait.transition_s > 0.0 {
+                dt / cfg.gait.transition_s
+            } else {
+                1.0
+            };
+            self.cycle_weight += (want - self.cycle_weight).clamp(-rate, rate);
+            let w = self.cycle_weight;
+            if w > 0.0 {
+                filtered = [
+                    (1.0 - w) * filtered[0] + w * avg[0],
+                    (1.0 - w) * filtered[1] + w * avg[1],
+                ];
+            }
         }
 
         let filtered = if self.tare.done {

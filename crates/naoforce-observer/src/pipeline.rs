@@ -252,6 +252,92 @@ impl TwoSpeedLowPass {
     }
 }
 
+/// Longest averaging window of [`CycleAverage`], samples.
+pub const CYCLE_AVERAGE_CAPACITY: usize = 512;
+
+/// Moving average over the last `n` samples (fixed-size ring buffer, no allocation). With `n`
+/// set to one gait cycle it removes everything periodic with the gait (its zeros sit at the
+/// step frequency and all its harmonics).
+#[derive(Debug, Clone, Copy)]
+pub struct CycleAverage {
+    buf: [f64; CYCLE_AVERAGE_CAPACITY],
+    head: usize,
+    filled: usize,
+    n: usize,
+    sum: f64,
+    since_recompute: usize,
+}
+
+impl Default for CycleAverage {
+    fn default() -> Self {
+        Self {
+            buf: [0.0; CYCLE_AVERAGE_CAPACITY],
+            head: 0,
+            filled: 0,
+            n: 1,
+            sum: 0.0,
+            since_recompute: 0,
+        }
+    }
+}
+
+impl CycleAverage {
+    /// Set the window (clamped to 1..=capacity); the sum is recomputed when it changes.
+    pub fn set_window(&mut self, n: usize) {
+        let n = n.clamp(1, CYCLE_AVERAGE_CAPACITY);
+        if n != self.n {
+            self.n = n;
+            self.recompute();
+        }
+    }
+
+    fn recompute(&mut self) {
+        let k = self.n.min(self.filled);
+        let mut s = 0.0;
+        for i in 1..=k {
+            let idx = (self.head + CYCLE_AVERAGE_CAPACITY - i) % CYCLE_AVERAGE_CAPACITY;
+            s += self.buf.get(idx).copied().unwrap_or(0.0);
+        }
+        self.sum = s;
+        self.since_recompute = 0;
+    }
+
+    /// Add a sample; returns the mean of the last `n` (or of all, while fewer).
+    pub fn push(&mut self, x: f64) -> f64 {
+        if let Some(slot) = self.buf.get_mut(self.head) {
+            *slot = x;
+        }
+        self.head = (self.head + 1) % CYCLE_AVERAGE_CAPACITY;
+        self.filled = (self.filled + 1).min(CYCLE_AVERAGE_CAPACITY);
+        self.sum += x;
+        if self.filled > self.n {
+            let out = (self.head + CYCLE_AVERAGE_CAPACITY - 1 - self.n) % CYCLE_AVERAGE_CAPACITY;
+            self.sum -= self.buf.get(out).copied().unwrap_or(0.0);
+        }
+        self.since_recompute += 1;
+        if self.since_recompute >= CYCLE_AVERAGE_CAPACITY || !self.sum.is_finite() {
+            self.recompute();
+        }
+        self.mean()
+    }
+
+    /// Current mean.
+    pub fn mean(&self) -> f64 {
+        let k = self.n.min(self.filled);
+        if k == 0 { 0.0 } else { self.sum / k as f64 }
+    }
+
+    /// Whether a full window of samples is in.
+    pub fn is_full(&self) -> bool {
+        self.filled >= self.n
+    }
+
+    /// Forget everything.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+}
+
 /// Scalar Kalman filter on a random-walk state observed directly with white noise
 /// (`x_k = x_{k−1} + w`, `z_k = x_k + v`). Per axis, the force state of the LIPM is observed
 /// through the ZMP difference `Δ = F·h/(M·g) + v`; see docs/observer.md.
@@ -454,6 +540,34 @@ mod tests {
             ys = slow.update(1.0, 0.5, 1.0 / 60.0);
         }
         assert!(ys < 0.6, "{ys}");
+    }
+
+    #[test]
+    fn cycle_average_cancels_a_periodic_signal() {
+        let mut a = CycleAverage::default();
+        a.set_window(60);
+        let mut worst: f64 = 0.0;
+        for i in 0..1200 {
+            let t = i as f64 / 60.0;
+            let x = 2.0
+                + (std::f64::consts::TAU * t).sin()
+                + 0.5 * (2.0 * std::f64::consts::TAU * t).cos();
+            let m = a.push(x);
+            if i >= 60 {
+                worst = worst.max((m - 2.0).abs());
+            }
+        }
+        assert!(worst < 1e-9, "{worst}");
+        // Changing the window recomputes the sum.
+        a.set_window(30);
+        assert!(a.is_full());
+        let mut m = 0.0;
+        for _ in 0..30 {
+            m = a.push(5.0);
+        }
+        assert!((m - 5.0).abs() < 1e-12, "{m}");
+        a.set_window(100_000);
+        assert!(a.mean().is_finite());
     }
 
     #[test]
