@@ -280,3 +280,32 @@ fn missing_config_and_recording_are_one_line_errors() {
         "{line}"
     );
 }
+
+#[test]
+fn bundled_demo_session_has_the_documented_pull() {
+    let session = repo("crates/naoforce/data/demo-session.csv");
+    let truth = repo("crates/naoforce/data/demo-session.truth.csv");
+    let truth_text = std::fs::read_to_string(&truth).unwrap();
+    let fx = column(&truth_text, "fext_x_N");
+    let t = column(&truth_text, "time_s");
+    assert_eq!(fx.len(), 721);
+    for (ti, f) in t.iter().zip(&fx) {
+        assert_eq!(*f, if *ti >= 2.0 { -3.0 } else { 0.0 }, "t = {ti}");
+    }
+    let d = tmpdir("demo");
+    let json = ok(&naoforce(&[
+        "estimate",
+        "--config",
+        "nao-v5",
+        "--recording",
+        session.to_str().unwrap(),
+        "--out",
+        d.join("o.csv").to_str().unwrap(),
+        "--truth",
+        truth.to_str().unwrap(),
+        "--json",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let err = v["axes"][0]["steady_error_pct"].as_f64().unwrap();
+    assert!(err.abs() < 20.0, "demo steady-state error {err} %");
+}

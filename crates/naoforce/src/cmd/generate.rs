@@ -194,7 +194,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut truth = RecordingWriter::with_name(
         BufWriter::new(file),
         &truth_name,
-        &[format!("ground truth of {out_name}")],
+        &[format!(
+            "ground truth of {}",
+            args.out
+                .file_name()
+                .map_or(out_name.clone(), |n| n.to_string_lossy().into_owned())
+        )],
         &truth_keys,
     )?;
     let total = generator.len();
