@@ -122,6 +122,10 @@ pub struct ServerConfig {
     /// The endpoint advertised for streams that are not TCP sockets (see
     /// [`Server::serve_connection`]).
     pub default_endpoint: String,
+    /// Answer a `getListData` that names a missing key with an Error for the whole call
+    /// instead of a void element (what a NAOqi 2.8 does here is not verified; this lets
+    /// clients be tested against both behaviours).
+    pub missing_key_error_in_list: bool,
 }
 
 impl Default for ServerConfig {
@@ -132,6 +136,7 @@ impl Default for ServerConfig {
             event_queue: 1024,
             max_connections: 1024,
             default_endpoint: "tcp://127.0.0.1:9559".to_string(),
+            missing_key_error_in_list: false,
         }
     }
 }

@@ -505,3 +505,33 @@ async fn split_messages_and_coalesced_messages() {
         assert_eq!(m.header.ty, MessageType::Reply);
     }
 }
+
+#[tokio::test]
+async fn optional_whole_call_error_for_a_missing_key_in_get_list_data() {
+    let srv = TestServer::start(
+        backend(),
+        ServerConfig {
+            missing_key_error_in_list: true,
+            ..ServerConfig::default()
+        },
+    )
+    .await;
+    let mut c = RawClient::connect(srv.addr).await;
+    c.authenticate().await;
+    let v = c.get_list_data(&["Device/A", "Device/B"]).await;
+    assert_eq!(v.len(), 2);
+    for items in [
+        Value::List(vec![s("Device/A"), s("No/Such")]),
+        Value::List(vec![
+            Value::dynamic(s("Device/A")),
+            Value::dynamic(s("No/Such")),
+        ]),
+    ] {
+        let body = enc("(m)", &Value::Tuple(vec![Value::dynamic(items)]));
+        let m = c.call(Address::new(2, 1, 129), &body).await;
+        assert_eq!(
+            error_text(&m),
+            "ALMemory::getListData: key not found: No/Such"
+        );
+    }
+}

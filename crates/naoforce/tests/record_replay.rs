@@ -256,3 +256,27 @@ fn sigterm_ends_cleanly_and_a_lost_connection_resumes() {
         "no outage visible in time_s (largest step {gap})"
     );
 }
+
+#[test]
+fn robot_that_errors_on_missing_keys_in_get_list_data() {
+    let dir = TempDir::new("record-strict");
+    let src = dir.path("source.csv");
+    let mut keys = layout("nao-v5");
+    let dropped = keys.remove(12); // the robot lacks one of the keys the observer needs
+    write_recording(&src, &keys, 600);
+    let (_replay, url) = spawn_replay(&src, &["--missing-key-error"]);
+    let out = dir.path("rec.csv");
+    let mut rec = spawn(record_cmd(&url, "nao-v5", &out).args(["--duration", "1.5"]));
+    let st = rec.wait_for(Duration::from_secs(30)).expect("record ends");
+    let stderr = rec.stderr_text();
+    assert!(st.success(), "{st:?}: {stderr}");
+    assert!(stderr.contains("probing them one by one"), "{stderr}");
+    let r = Recording::from_path(&out).expect("readable");
+    assert!(r.len() >= 40, "{} rows", r.len());
+    let missing = r.column(&dropped).expect("the column is kept");
+    let present = r.column(&keys[0]).unwrap();
+    for row in 0..r.len() {
+        assert_eq!(r.value(row, missing), None);
+        assert!(r.value(row, present).is_some());
+    }
+}

@@ -516,6 +516,9 @@ impl Session {
         self.shared
             .backend
             .get_list(&keys, Instant::now(), &mut values);
+        if self.shared.config.missing_key_error_in_list && values.iter().any(Option::is_none) {
+            return false; // the general path answers the Error
+        }
         let start = begin_message(out, &answer(h, MessageType::Reply));
         let _ = value::put_bytes(out, b"[m]");
         let _ = value::put_count(out, values.len());
@@ -772,6 +775,14 @@ impl Session {
                 let keys: Vec<&str> = owned.iter().map(|c| c.as_ref()).collect();
                 let mut values = Vec::with_capacity(keys.len());
                 backend.get_list(&keys, now, &mut values);
+                if self.shared.config.missing_key_error_in_list
+                    && let Some(i) = values.iter().position(Option::is_none)
+                {
+                    return err(format!(
+                        "ALMemory::getListData: key not found: {}",
+                        keys.get(i).copied().unwrap_or_default()
+                    ));
+                }
                 Outcome::Value(Value::List(
                     values
                         .into_iter()

@@ -14,6 +14,7 @@
 use crate::config;
 use anyhow::Context;
 use naoforce_observer::keys::{DCM_TIME_KEY, InputLayout};
+use naoforce_transport::TransportError;
 use naoforce_transport::almemory::AlMemory;
 use naoforce_transport::client::{Client, ClientOptions};
 use naoforce_transport::recording::RecordingWriter;
@@ -122,13 +123,29 @@ async fn record(
     let opts = client_options(period);
     let (mut client, mut memory) = open(url, &opts).await?;
 
-    // Does the robot have DCM/Time? One probe call decides the columns.
+    // Does the robot have DCM/Time? One probe call decides the columns. NAOqi may answer a
+    // whole-call Error instead of a void element when a key is missing (not verified on 2.8):
+    // then every key is probed alone and only the present ones are read each tick.
     let mut probe_keys = observer_keys.to_vec();
     probe_keys.push(DCM_TIME_KEY.to_string());
-    let probe = memory
-        .get_list_data(&probe_keys)
-        .await
-        .with_context(|| format!("{url}: getListData failed"))?;
+    let (probe, whole_call_errors) = match memory.get_list_data(&probe_keys).await {
+        Ok(v) => (v, false),
+        Err(TransportError::Remote { message }) => {
+            tracing::warn!(
+                "{url}: getListData of all keys failed ({message}); probing them one by one"
+            );
+            let mut v = Vec::with_capacity(probe_keys.len());
+            for k in &probe_keys {
+                match memory.get_list_data(std::slice::from_ref(k)).await {
+                    Ok(mut one) => v.push(one.pop().flatten()),
+                    Err(TransportError::Remote { .. }) => v.push(None),
+                    Err(e) => return Err(e).with_context(|| format!("{url}: getListData failed")),
+                }
+            }
+            (v, true)
+        }
+        Err(e) => return Err(e).with_context(|| format!("{url}: getListData failed")),
+    };
     let has_dcm_time = probe.last().is_some_and(|v| v.is_some());
     let columns: Vec<String> = if has_dcm_time {
         probe_keys
@@ -150,6 +167,11 @@ async fn record(
             missing[0]
         );
     }
+    // The columns read every tick (all of them, unless missing keys fail the whole call).
+    let read_cols: Vec<usize> = (0..columns.len())
+        .filter(|&i| !whole_call_errors || probe.get(i).is_some_and(|v| v.is_some()))
+        .collect();
+    let read_keys: Vec<String> = read_cols.iter().map(|&i| columns[i].clone()).collect();
 
     let wall_start = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -189,6 +211,7 @@ async fn record(
 
     let mut rows: u64 = 0;
     let mut reconnects: u64 = 0;
+    let mut remote_errors: u64 = 0;
     let mut row = Vec::with_capacity(columns.len());
     let mut connected = true;
     let mut backoff = BACKOFF_MIN;
@@ -221,16 +244,25 @@ async fn record(
             }
         }
         let sent = Instant::now();
-        match memory.get_list_data(&columns).await {
+        match memory.get_list_data(&read_keys).await {
             Ok(values) => {
                 row.clear();
-                row.extend(values.iter().map(|v| v.as_ref().and_then(|v| v.as_f64())));
                 row.resize(columns.len(), None);
+                for (&col, v) in read_cols.iter().zip(&values) {
+                    row[col] = v.as_ref().and_then(|v| v.as_f64());
+                }
                 let t = sent.duration_since(start).as_secs_f64();
                 writer
                     .append(t, &row)
                     .with_context(|| format!("failed to write {}", out.display()))?;
                 rows += 1;
+            }
+            Err(TransportError::Remote { message }) => {
+                // The robot answered, with an Error: not a connection problem. Skip the tick.
+                remote_errors += 1;
+                if remote_errors == 1 || remote_errors.is_power_of_two() {
+                    tracing::warn!("{url}: getListData failed ({remote_errors} times): {message}");
+                }
             }
             Err(e) => {
                 tracing::warn!(
@@ -250,6 +282,7 @@ async fn record(
     tracing::info!(
         rows,
         reconnects,
+        remote_errors,
         seconds = start.elapsed().as_secs_f64(),
         "recorded {} rows of {} keys into {}",
         rows,

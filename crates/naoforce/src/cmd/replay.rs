@@ -44,6 +44,9 @@ pub struct Args {
     /// Serve recorded numbers as float64 (`m<d>`) instead of the robot's float32 (`m<f>`).
     #[arg(long)]
     pub float64: bool,
+    /// Answer getListData with an Error when a key is missing (instead of a void element).
+    #[arg(long)]
+    pub missing_key_error: bool,
     /// ServiceInfo form the ServiceDirectory publishes.
     #[arg(long, value_enum, default_value = "libqi4")]
     pub service_info: ServiceInfoArg,
@@ -117,6 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 ServiceInfoArg::Naoqi28 => ServiceInfoForm::Naoqi28,
             },
             default_endpoint: format!("tcp://{local}"),
+            missing_key_error_in_list: args.missing_key_error,
             ..ServerConfig::default()
         };
         let server = Server::new(Arc::new(backend), config);
