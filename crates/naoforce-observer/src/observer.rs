@@ -131,6 +131,48 @@ struct Tare {
     offset_m: [f64; 2],
     load_scale: f64,
     clamped: bool,
+    recent: [[f64; 2]; TARE_GUARD],
+    recent_sum: [f64; 2],
+    recent_next: usize,
+}
+
+/// Samples at the end of the tare window that are dropped when a push ends it early.
+const TARE_GUARD: usize = 4;
+
+impl Tare {
+    fn add(&mut self, x: [f64; 2]) {
+        self.sum[0] += x[0];
+        self.sum[1] += x[1];
+        self.n += 1;
+        // Sum of the last TARE_GUARD samples (ring buffer).
+        let slot = self.recent_next % TARE_GUARD;
+        if let Some(old) = self.recent.get_mut(slot) {
+            self.recent_sum[0] += x[0] - old[0];
+            self.recent_sum[1] += x[1] - old[1];
+            *old = x;
+        }
+        self.recent_next = self.recent_next.wrapping_add(1);
+    }
+
+    fn finish(&mut self, sum: [f64; 2], n: u32, max_m: f64) {
+        let mut offset = [0.0; 2];
+        if n > 0 {
+            let nf = f64::from(n);
+            offset = [sum[0] / nf, sum[1] / nf];
+            let ratio = self.sum_load_ratio / f64::from(self.n.max(1));
+            if ratio.is_finite() && ratio > 0.5 && ratio < 1.5 {
+                self.load_scale = ratio;
+            }
+        }
+        for o in &mut offset {
+            if o.abs() > max_m {
+                self.clamped = true;
+                *o = o.signum() * max_m;
+            }
+        }
+        self.offset_m = offset;
+        self.done = true;
+    }
 }
 
 /// The external-force observer.
@@ -640,39 +682,34 @@ impl Observer {
             let still = gyro_norm.is_finite()
                 && gyro_norm < cfg.tare.still_gyro_rad_s
                 && zmp_measured.is_some()
-                && !hold;
-            if still {
+                && !hold
+                && !walking_detected;
+            // The low-pass path averages its input (unbiased by the filter's start-up); the
+            // Kalman path its own estimate (its offset includes the sensor biases as the filter
+            // weighs them).
+            let src = match cfg.estimator {
+                EstimatorKind::LowPass => input,
+                EstimatorKind::Kalman => filtered,
+            };
+            let max_m = cfg.tare.max_offset_n * lever / (self.mass_kg * g_eff);
+            if tracking {
+                // A change inside the window is a push, not a bias: finish the tare with the
+                // samples before it (minus the last few, which may already see the push).
+                let recent = self.tare.recent_sum;
+                let k = self.tare.n.min(TARE_GUARD as u32);
+                let n = self.tare.n - k;
+                let sum = [self.tare.sum[0] - recent[0], self.tare.sum[1] - recent[1]];
+                self.tare.finish(sum, n, max_m);
+            } else if still {
                 self.tare.still_time_s += dt;
-                // The low-pass path averages its input (unbiased by the filter's start-up);
-                // the Kalman path its own estimate (its offset includes the sensor biases as
-                // the filter weighs them).
-                let src = match cfg.estimator {
-                    EstimatorKind::LowPass => input,
-                    EstimatorKind::Kalman => filtered,
-                };
-                self.tare.sum[0] += src[0];
-                self.tare.sum[1] += src[1];
+                self.tare.add(src);
                 let expected = self.mass_kg * (g + acc[2]);
                 if expected > 0.0 {
                     self.tare.sum_load_ratio += (left_total + right_total) / expected;
                 }
-                self.tare.n += 1;
                 if self.tare.still_time_s >= cfg.tare.duration_s && self.tare.n > 0 {
-                    let n = f64::from(self.tare.n);
-                    let max_m = cfg.tare.max_offset_n * lever / (self.mass_kg * g_eff);
-                    let mut offset = [self.tare.sum[0] / n, self.tare.sum[1] / n];
-                    for o in &mut offset {
-                        if o.abs() > max_m {
-                            self.tare.clamped = true;
-                            *o = o.signum() * max_m;
-                        }
-                    }
-                    self.tare.offset_m = offset;
-                    let ratio = self.tare.sum_load_ratio / n;
-                    if ratio.is_finite() && ratio > 0.5 && ratio < 1.5 {
-                        self.tare.load_scale = ratio;
-                    }
-                    self.tare.done = true;
+                    let (sum, n) = (self.tare.sum, self.tare.n);
+                    self.tare.finish(sum, n, max_m);
                 }
             }
         }

@@ -231,6 +231,10 @@ impl TwoSpeedLowPass {
         release: f64,
         period_s: f64,
     ) -> (f64, bool) {
+        if !self.out.initialised {
+            self.fast.update(x, fast_hz, period_s);
+            return (self.out.update(x, steady_hz, period_s), false);
+        }
         let f = self.fast.update(x, fast_hz, period_s);
         let div = (f - self.out.value()).abs();
         if !self.tracking && div > enter {

@@ -387,3 +387,12 @@ fn input_layout_orders_keys_and_names_missing_ones() {
     let err = layout.column_map(&cols).unwrap_err();
     assert_eq!(err.key, keys[JOINT_OFFSET + 2]);
 }
+
+#[test]
+fn a_push_during_the_tare_window_is_not_tared_away() {
+    let cfg = ObserverConfig::default();
+    // The force starts 0.25 s into the 0.5 s tare window.
+    let out = run_step(&cfg, [-2.0, 0.0], 0.25, 2.0);
+    let (_, fx, _) = *out.last().unwrap();
+    assert!((fx + 2.0).abs() < 0.1, "fx = {fx}");
+}
