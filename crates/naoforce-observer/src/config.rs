@@ -526,7 +526,7 @@ pub struct KalmanConfig {
 impl Default for KalmanConfig {
     fn default() -> Self {
         Self {
-            force_process_noise_n_sqrt_s: 2.0,
+            force_process_noise_n_sqrt_s: 1.0,
             com_noise_m: 0.0005,
             acc_noise_m_s2: 0.2,
             zmp_noise_m: 0.001,

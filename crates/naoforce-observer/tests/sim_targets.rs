@@ -78,7 +78,7 @@ fn paper_variant_shows_the_documented_bias_and_default_beats_it() {
     let d = score(&s, &run(&default, &s), 0);
     // Literal paper: a large under-estimate of the 2 N pull and ≈ 1.4 N false force before it.
     assert!(
-        p.steady_error_pct > 70.0,
+        p.steady_error_pct < -70.0,
         "paper steady error {:.1} %",
         p.steady_error_pct
     );
@@ -114,7 +114,7 @@ fn each_beyond_paper_switch_matters() {
     let l = score(&s, &run(&com_lever, &s), 0);
     // Lever = CoM height instead of the force's height over-estimates by h_torso/z_com ≈ 19 %.
     assert!(
-        l.steady_error_pct < -12.0,
+        l.steady_error_pct > 12.0,
         "lever = CoM height: {:.1} %",
         l.steady_error_pct
     );
@@ -123,7 +123,7 @@ fn each_beyond_paper_switch_matters() {
     paper_mass.model.mass_kg = 4.5;
     let m = score(&s, &run(&paper_mass, &s), 0);
     assert!(
-        m.steady_error_pct > 10.0,
+        m.steady_error_pct < -10.0,
         "M = 4.5 kg: {:.1} %",
         m.steady_error_pct
     );

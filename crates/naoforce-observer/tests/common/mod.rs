@@ -105,7 +105,7 @@ pub struct Score {
     pub truth_n: f64,
     /// Mean estimate over the last 2 s, N.
     pub steady_n: f64,
-    /// (steady − truth)/|truth|, %.
+    /// (steady − truth)/truth, % (negative: the estimate's magnitude is too small).
     pub steady_error_pct: f64,
     /// Time after onset from which the estimate stays within ±20 % of the truth, s.
     pub settle20_s: f64,
@@ -170,7 +170,7 @@ pub fn score(s: &Session, est: &[Estimate], axis: usize) -> Score {
         truth_n,
         steady_n,
         steady_error_pct: if truth_n.abs() > 1e-9 {
-            100.0 * (steady_n - truth_n) / truth_n.abs()
+            100.0 * (steady_n - truth_n) / truth_n
         } else {
             f64::NAN
         },
