@@ -77,8 +77,13 @@ fn print_scenario_table() {
         "| variant | scenario | axis | true N | steady err % | settle ±20 % s | settle ±10 % s | false det. before | no-force det. % |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
+    let kalman = ObserverConfig {
+        estimator: naoforce_observer::config::EstimatorKind::Kalman,
+        ..ObserverConfig::default()
+    };
     for (vname, cfg) in [
         ("default", ObserverConfig::default()),
+        ("kalman", kalman),
         ("paper", ObserverConfig::paper()),
     ] {
         for (name, sc) in cases() {
