@@ -10,7 +10,8 @@
 //!
 //! Reading is strict (every malformed line is an error naming `source:line`), except for a
 //! final line without a line feed that does not parse: that is what a `kill -9` during a write
-//! leaves, so it is dropped with a warning ([`Recording::warnings`]) instead.
+//! leaves, so it is dropped with a warning instead (logged with `tracing::warn!` and kept in
+//! [`Recording::warnings`]).
 //!
 //! [`RecordingWriter`] writes each row with a single `write_all` followed by `flush`, so a
 //! crash leaves a file that reads back up to the last complete row.
@@ -281,6 +282,9 @@ impl Recording {
                 }
                 Err(message) => return Err(parse_err(source_name, line_no, message)),
             }
+        }
+        for w in &warnings {
+            tracing::warn!("{w}");
         }
         let Some(keys) = keys else {
             return Err(RecordingError::NoHeader {

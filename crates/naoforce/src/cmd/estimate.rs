@@ -198,9 +198,6 @@ pub fn read_truth(path: &std::path::Path) -> anyhow::Result<ForceSeries> {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let config = crate::config::load(&args.config)?;
     let recording = Recording::from_path(&args.recording)?;
-    for w in recording.warnings() {
-        tracing::warn!("{w}");
-    }
     let out_name = args.out.display().to_string();
     let file =
         std::fs::File::create(&args.out).with_context(|| format!("failed to create {out_name}"))?;

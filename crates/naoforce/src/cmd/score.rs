@@ -28,9 +28,6 @@ pub struct Args {
 /// Read two force columns of a CSV in the recording format.
 pub fn read_forces(path: &Path, x: &str, y: &str) -> anyhow::Result<ForceSeries> {
     let rec = Recording::from_path(path)?;
-    for w in rec.warnings() {
-        tracing::warn!("{w}");
-    }
     let cols = rec.require_columns(&[x, y])?;
     let mut s = ForceSeries::default();
     for row in 0..rec.len() {
