@@ -16,7 +16,7 @@ secs=${1:-60}
 cargo build --release -p naoforce --locked --quiet
 bin=target/release/naoforce
 session=tests/data/sim/stand_pull_back_2N_60hz.csv
-tmp=$(mktemp -d)
+tmp=$(mktemp -d "${TMPDIR:-/tmp}/naoforce-bench-daemon.XXXXXX")
 rpid=""
 spid=""
 cleanup() {
@@ -70,9 +70,10 @@ fi
 sleep 0.5
 lines=$(cat "$tmp/sub.out" 2>/dev/null || echo "?")
 
-python3 - "$tmp/run.out" "$secs" "$lines" <<'PY'
+load=$(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo "?")
+python3 - "$tmp/run.out" "$secs" "$lines" "$load" "$(nproc 2>/dev/null || echo '?')" <<'PY'
 import json, sys
-path, secs, lines = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+path, secs, lines, load, ncpu = sys.argv[1], float(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
 summary = None
 for l in open(path):
     if l.startswith('{"summary"'):
@@ -85,6 +86,7 @@ rss_mb = (p.get("peak_rss_kib") or 0) / 1024.0
 def fmt(v, f="{:.3f}"):
     return "-" if v is None else f.format(v)
 rows = [
+    ("machine load (1/5/15 min)", load, f"{ncpu} CPUs; lateness and misses depend on it"),
     ("duration", f"{h['uptime_s']:.1f} s", ""),
     ("ticks / estimates", f"{h['ticks']} / {h['estimates']}", ""),
     ("tick period mean", fmt(h["period_mean_ms"]) + " ms", "16.700 ms nominal"),

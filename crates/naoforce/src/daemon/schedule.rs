@@ -15,7 +15,7 @@
 //! `start + k·period <= now` (at least the one that was waited for); every index between the
 //! previous run and `k` is missed. The lateness of a run is `now - (start + k·period)`, which is
 //! therefore always below one period. [`Schedule`] is the pure logic (unit tested with synthetic
-//! instants); [`Ticker`] sleeps on tokio's clock.
+//! instants); [`Ticker`] does the sleeping.
 
 use std::time::Duration;
 use tokio::time::Instant;
@@ -112,7 +112,11 @@ impl Schedule {
     }
 }
 
-/// Sleeps on tokio's clock until each tick of a [`Schedule`] is due.
+/// How long before a due time the ticker switches from tokio's coarse timer to a precise
+/// thread sleep.
+pub const FINE_WAIT: Duration = Duration::from_micros(1500);
+
+/// Sleeps until each tick of a [`Schedule`] is due.
 #[derive(Debug)]
 pub struct Ticker {
     schedule: Schedule,
@@ -138,9 +142,22 @@ impl Ticker {
     }
 
     /// Wait for the next due time and return the tick to run.
+    ///
+    /// tokio's timer has 1 ms granularity (a sleep ends at the first millisecond tick after
+    /// its deadline), which alone would make every tick 0–1 ms late. So the ticker sleeps on
+    /// tokio's timer until [`FINE_WAIT`] before the due time, then blocks the thread in a
+    /// precise `std::thread::sleep` (a high-resolution timer, no spinning) for the rest: at
+    /// most [`FINE_WAIT`] per tick during which this thread's other tasks wait.
     pub async fn tick(&mut self) -> Tick {
         loop {
-            tokio::time::sleep_until(self.schedule.next_due()).await;
+            let due = self.schedule.next_due();
+            if let Some(coarse) = due.checked_sub(FINE_WAIT) {
+                tokio::time::sleep_until(coarse).await;
+            }
+            let now = Instant::now();
+            if now < due {
+                std::thread::sleep(due - now);
+            }
             if let Some(t) = self.schedule.on_wake(Instant::now()) {
                 return t;
             }
@@ -228,5 +245,28 @@ mod tests {
         let mut s = Schedule::new(t0, Duration::ZERO);
         assert_eq!(s.period(), Duration::from_micros(1));
         assert!(s.on_wake(t0).is_some());
+    }
+
+    #[tokio::test]
+    async fn ticker_runs_each_due_time_at_most_once_and_accounts_for_all() {
+        let p = Duration::from_millis(5);
+        let mut t = Ticker::new(p);
+        let mut last: Option<u64> = None;
+        let mut ran = 0u64;
+        let mut missed = 0u64;
+        for _ in 0..20 {
+            let tick = t.tick().await;
+            assert!(Instant::now() >= tick.due, "woke before the due time");
+            assert!(tick.lateness < p);
+            if let Some(l) = last {
+                assert!(tick.index > l);
+            }
+            last = Some(tick.index);
+            ran += 1;
+            missed += tick.missed_before;
+        }
+        // every due time up to the last one either ran or was counted as missed
+        assert_eq!(ran + missed, last.unwrap() + 1);
+        assert_eq!(missed, t.schedule().missed_total());
     }
 }
