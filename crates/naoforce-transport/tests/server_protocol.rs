@@ -535,3 +535,85 @@ async fn optional_whole_call_error_for_a_missing_key_in_get_list_data() {
         );
     }
 }
+
+#[tokio::test]
+async fn empty_capabilities_mean_absolute_endpoints_and_no_object_uid() {
+    let srv = server().await;
+    let mut c = RawClient::connect(srv.addr).await;
+    // authenticate with {} (capture 12): full answer, state Done
+    let m = c.call(Address::new(0, 0, 8), &[0, 0, 0, 0]).await;
+    let caps = dec("{sm}", &m.payload);
+    let Value::Map(entries) = caps else {
+        panic!("a map")
+    };
+    let state = entries
+        .iter()
+        .find(|(k, _)| k.as_str() == Some("__qi_auth_state"))
+        .map(|(_, v)| v.as_i64());
+    assert_eq!(state, Some(Some(3)));
+    let body = enc("(s)", &Value::Tuple(vec![s("ALMemory")]));
+    let m = c.call(Address::new(1, 1, 100), &body).await;
+    let info = dec("(sIsI[s]ss)", &m.payload);
+    let endpoints: Vec<&str> = info.as_list().unwrap()[4]
+        .as_list()
+        .unwrap()
+        .iter()
+        .filter_map(|v| v.as_str())
+        .collect();
+    assert_eq!(endpoints, vec![srv.url().as_str()]);
+    let body = enc("(s)", &Value::Tuple(vec![s("Raw/Event2")]));
+    let m = c.call(Address::new(2, 1, 118), &body).await;
+    assert_eq!(
+        m.payload.len(),
+        hex(SUBSCRIBER_META).len() + 8,
+        "no 20-byte UID"
+    );
+    // terminate is a Post (no answer), Cancel is ignored, the connection goes on
+    c.send(
+        MessageType::Post,
+        Address::new(2, 2, 3),
+        Flags::NONE,
+        &2u32.to_le_bytes(),
+    )
+    .await;
+    c.send(
+        MessageType::Cancel,
+        Address::new(2, 1, 0),
+        Flags::NONE,
+        &5u32.to_le_bytes(),
+    )
+    .await;
+    let m = c.call(Address::new(1, 1, 108), &[]).await;
+    assert_eq!(m.header.ty, MessageType::Reply);
+    assert!(c.stash.is_empty(), "unexpected messages: {:?}", c.stash);
+}
+
+#[tokio::test]
+async fn naoqi_28_service_info_form() {
+    let srv = TestServer::start(
+        backend(),
+        ServerConfig {
+            service_info: ServiceInfoForm::Naoqi28,
+            ..ServerConfig::default()
+        },
+    )
+    .await;
+    let mut c = RawClient::connect(srv.addr).await;
+    c.authenticate().await;
+    let m = c.call(Address::new(1, 1, 2), &0u32.to_le_bytes()).await;
+    let mo = MetaObject::decode(&m.payload, &CodecOptions::default()).unwrap();
+    let service = mo.method("service", "(s)").expect("service::(s)");
+    assert_eq!(
+        service.return_signature,
+        "(sIsI[s]s)<ServiceInfo,name,serviceId,machineId,processId,endpoints,sessionId>"
+    );
+    let m = c.call(Address::new(1, 1, 101), &[]).await;
+    let infos = dec("[(sIsI[s]s)]", &m.payload);
+    let names: Vec<&str> = infos
+        .as_list()
+        .unwrap()
+        .iter()
+        .map(|i| i.as_list().unwrap()[0].as_str().unwrap())
+        .collect();
+    assert_eq!(names, vec!["ServiceDirectory", "ALMemory"]);
+}
