@@ -25,7 +25,7 @@
 pub mod objects;
 pub mod session;
 
-use crate::frame::{Address, FrameDecoder, FrameError};
+use crate::frame::{Address, Flags, FrameDecoder, FrameError};
 use crate::value::Value;
 use bytes::Bytes;
 use std::collections::{BTreeSet, HashMap};
@@ -161,8 +161,13 @@ pub enum ConnectionError {
 /// Something another task asks a connection to send.
 #[derive(Debug, Clone)]
 pub(crate) enum Outbound {
-    /// A signal emission: address (service, object, signal uid) and encoded parameters.
-    Event { address: Address, payload: Bytes },
+    /// A signal emission: address (service, object, signal uid), encoded parameters and
+    /// flags (DynamicPayload for links made with `registerEventWithSignature`).
+    Event {
+        address: Address,
+        payload: Bytes,
+        flags: Flags,
+    },
 }
 
 /// One subscription of a connection to a signal.
@@ -170,6 +175,8 @@ pub(crate) enum Outbound {
 struct Link {
     conn: u64,
     client_link: u64,
+    /// Made with `registerEventWithSignature`: events go as a dynamic (DynamicPayload).
+    dynamic: bool,
 }
 
 #[derive(Default)]
@@ -221,13 +228,20 @@ impl Shared {
     }
 
     /// Subscribes connection `conn` to the signal at `address`; returns the server's link id.
-    pub(crate) fn register_link(&self, conn: u64, address: Address, client_link: u64) -> u64 {
+    pub(crate) fn register_link(
+        &self,
+        conn: u64,
+        address: Address,
+        client_link: u64,
+        dynamic: bool,
+    ) -> u64 {
         let n = self.next_link.fetch_add(1, Ordering::Relaxed) & 0xffff_ffff;
         let mut reg = self.registry();
-        reg.links
-            .entry(address)
-            .or_default()
-            .push(Link { conn, client_link });
+        reg.links.entry(address).or_default().push(Link {
+            conn,
+            client_link,
+            dynamic,
+        });
         (u64::from(address.action) << 32) | n
     }
 
@@ -246,17 +260,31 @@ impl Shared {
         removed
     }
 
-    /// Sends an Event with this payload to every connection subscribed to `address`.
-    pub(crate) fn emit(&self, address: Address, payload: Bytes) {
+    /// Sends an Event with this payload (the parameters tuple of signature `signature`) to
+    /// every connection subscribed to `address`.
+    pub(crate) fn emit(&self, address: Address, signature: &str, payload: Bytes) {
         let reg = self.registry();
         let Some(links) = reg.links.get(&address) else {
             return;
         };
+        let mut as_dynamic: Option<Bytes> = None;
         for link in links {
             if let Some(tx) = reg.conns.get(&link.conn) {
+                let (payload, flags) = if link.dynamic {
+                    let p = as_dynamic.get_or_insert_with(|| {
+                        let mut b = Vec::with_capacity(signature.len() + 4 + payload.len());
+                        let _ = crate::value::put_bytes(&mut b, signature.as_bytes());
+                        b.extend_from_slice(&payload);
+                        Bytes::from(b)
+                    });
+                    (p.clone(), Flags::DYNAMIC_PAYLOAD)
+                } else {
+                    (payload.clone(), Flags::NONE)
+                };
                 let ev = Outbound::Event {
                     address,
-                    payload: payload.clone(),
+                    payload,
+                    flags,
                 };
                 if tx.try_send(ev).is_err() {
                     self.stats.events_dropped.fetch_add(1, Ordering::Relaxed);

@@ -617,3 +617,41 @@ async fn naoqi_28_service_info_form() {
         .collect();
     assert_eq!(names, vec!["ServiceDirectory", "ALMemory"]);
 }
+
+#[tokio::test]
+async fn register_event_with_signature_gets_dynamic_payload_events() {
+    let srv = server().await;
+    let mut c = RawClient::connect(srv.addr).await;
+    c.authenticate().await;
+    let body = enc("(s)", &Value::Tuple(vec![s("Test/Dyn")]));
+    let m = c.call(Address::new(2, 1, 118), &body).await;
+    let obj = u32::from_le_bytes(
+        m.payload[m.payload.len() - 24..m.payload.len() - 20]
+            .try_into()
+            .unwrap(),
+    );
+    let reg = enc(
+        "(IILs)",
+        &Value::Tuple(vec![
+            Value::UInt32(2),
+            Value::UInt32(100),
+            Value::UInt64(7),
+            s("(m)"),
+        ]),
+    );
+    let m = c.call(Address::new(2, obj, 8), &reg).await;
+    assert_eq!(m.header.ty, MessageType::Reply);
+    let raise = enc(
+        "(sm)",
+        &Value::Tuple(vec![s("Test/Dyn"), Value::dynamic(Value::Int32(5))]),
+    );
+    c.call(Address::new(2, 1, 138), &raise).await;
+    let ev = match c.stash.iter().find(|m| m.header.ty == MessageType::Event) {
+        Some(ev) => ev.clone(),
+        None => c.recv().await.expect("event"),
+    };
+    assert_eq!(ev.header.ty, MessageType::Event);
+    assert!(ev.header.flags.contains(Flags::DYNAMIC_PAYLOAD));
+    let v = dec("m", &ev.payload);
+    assert_eq!(v.as_list().unwrap()[0].as_i64(), Some(5), "{v:?}");
+}

@@ -304,9 +304,13 @@ impl Session {
 
     pub(crate) fn on_outbound(&mut self, ev: Outbound, out: &mut Vec<u8>) {
         match ev {
-            Outbound::Event { address, payload } => {
+            Outbound::Event {
+                address,
+                payload,
+                flags,
+            } => {
                 let id = self.shared.next_message_id();
-                let h = Header::new(id, MessageType::Event, address);
+                let h = Header::new(id, MessageType::Event, address).with_flags(flags);
                 let _ = crate::frame::encode_message(out, &h, &payload);
             }
         }
@@ -609,7 +613,21 @@ impl Session {
         } else {
             Bytes::copy_from_slice(payload)
         };
-        self.shared.emit(h.address, payload);
+        let signature = self
+            .interface_of(h.address)
+            .and_then(|i| i.meta.signal_by_uid(h.address.action))
+            .map(|s| s.signature.clone())
+            .unwrap_or_else(|| "(m)".to_string());
+        self.shared.emit(h.address, &signature, payload);
+    }
+
+    fn interface_of(&self, a: Address) -> Option<&Interface> {
+        let i = &self.shared.interfaces;
+        Some(match self.target(a)? {
+            Target::Directory => &i.sd,
+            Target::Memory => &i.memory,
+            Target::Subscriber => &i.subscriber,
+        })
     }
 
     /// Members every object has (uids 0–8, 80–85). `None` = not a standard member.
@@ -629,7 +647,10 @@ impl Session {
                             ))
                         } else {
                             let address = Address::new(h.address.service, h.address.object, signal);
-                            let link = self.shared.register_link(self.conn, address, client_link);
+                            let dynamic = uid == action::REGISTER_EVENT_WITH_SIGNATURE;
+                            let link =
+                                self.shared
+                                    .register_link(self.conn, address, client_link, dynamic);
                             Outcome::Value(Value::UInt64(link))
                         }
                     }
@@ -735,6 +756,7 @@ impl Session {
         if value::encode(&Signature::Dynamic, value, &mut buf, &self.codec).is_ok() {
             self.shared.emit(
                 Address::new(ALMEMORY_ID, object, objects::SUBSCRIBER_SIGNAL),
+                "(m)",
                 Bytes::from(buf),
             );
         }
