@@ -136,6 +136,31 @@ struct Tare {
     recent_next: usize,
 }
 
+/// Logarithms of the configured cutoffs (computed once).
+#[derive(Debug, Clone, Copy)]
+struct Cutoffs {
+    ln_standing: f64,
+    ln_walking: f64,
+    span: f64,
+    ln_ratio_standing: f64,
+    ln_ratio_walking: f64,
+}
+
+impl Cutoffs {
+    fn new(config: &ObserverConfig) -> Self {
+        let g = &config.gait;
+        let ln_standing = g.standing_cutoff_hz.ln();
+        let ln_walking = g.walking_cutoff_hz.ln();
+        Self {
+            ln_standing,
+            ln_walking,
+            span: (ln_standing - ln_walking).abs(),
+            ln_ratio_standing: (g.standing_steady_cutoff_hz / g.standing_cutoff_hz).ln(),
+            ln_ratio_walking: (g.walking_steady_cutoff_hz / g.walking_cutoff_hz).ln(),
+        }
+    }
+}
+
 /// Samples at the end of the tare window that are dropped when a push ends it early.
 const TARE_GUARD: usize = 4;
 
@@ -197,6 +222,8 @@ pub struct Observer {
     prev_total_n: [f64; 2],
     hold_until_s: f64,
     log_cutoff: f64,
+    cutoffs: Cutoffs,
+    cutoff_pair: (f64, f64),
     started: bool,
     last: Estimate,
     last_joints: JointAngles,
@@ -244,6 +271,8 @@ impl Observer {
             prev_total_n: [0.0; 2],
             hold_until_s: f64::NEG_INFINITY,
             log_cutoff,
+            cutoffs: Cutoffs::new(config),
+            cutoff_pair: (f64::NAN, f64::NAN),
             started: false,
             last: Estimate::default(),
         })
@@ -290,6 +319,7 @@ impl Observer {
         self.prev_total_n = [0.0; 2];
         self.hold_until_s = f64::NEG_INFINITY;
         self.log_cutoff = initial_cutoff(&self.config).ln();
+        self.cutoff_pair = (f64::NAN, f64::NAN);
         self.started = false;
         self.last = Estimate::default();
         self.last_kin = None;
@@ -606,34 +636,31 @@ impl Observer {
             GaitModeSetting::Standing => GaitMode::Standing,
             GaitModeSetting::Walking => GaitMode::Walking,
         };
+        let c = &self.cutoffs;
         let target = match gait_mode {
-            GaitMode::Standing => cfg.gait.standing_cutoff_hz,
-            GaitMode::Walking => cfg.gait.walking_cutoff_hz,
-        }
-        .ln();
+            GaitMode::Standing => c.ln_standing,
+            GaitMode::Walking => c.ln_walking,
+        };
+        let prev_log_cutoff = self.log_cutoff;
         if cfg.gait.transition_s > 0.0 {
-            let span = (cfg.gait.standing_cutoff_hz / cfg.gait.walking_cutoff_hz)
-                .ln()
-                .abs();
-            let max_step = span * dt / cfg.gait.transition_s;
+            let max_step = c.span * dt / cfg.gait.transition_s;
             self.log_cutoff += (target - self.log_cutoff).clamp(-max_step, max_step);
         } else {
             self.log_cutoff = target;
         }
-        let cutoff = self.log_cutoff.exp();
-        // Steady cutoff: the mode's steady/response ratio, interpolated like the cutoff.
-        let (ls, lw) = (
-            cfg.gait.standing_cutoff_hz.ln(),
-            cfg.gait.walking_cutoff_hz.ln(),
-        );
-        let w = if (ls - lw).abs() > 1e-12 {
-            ((ls - self.log_cutoff) / (ls - lw)).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let r_stand = (cfg.gait.standing_steady_cutoff_hz / cfg.gait.standing_cutoff_hz).ln();
-        let r_walk = (cfg.gait.walking_steady_cutoff_hz / cfg.gait.walking_cutoff_hz).ln();
-        let steady_cutoff = cutoff * ((1.0 - w) * r_stand + w * r_walk).exp();
+        // Response and steady cutoffs (the steady/response ratio interpolated like the cutoff);
+        // recomputed only while the cutoff moves.
+        if self.log_cutoff != prev_log_cutoff || !self.cutoff_pair.0.is_finite() {
+            let cutoff = self.log_cutoff.exp();
+            let w = if c.span > 1e-12 {
+                ((c.ln_standing - self.log_cutoff) / (c.ln_standing - c.ln_walking)).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let steady = cutoff * ((1.0 - w) * c.ln_ratio_standing + w * c.ln_ratio_walking).exp();
+            self.cutoff_pair = (cutoff, steady);
+        }
+        let (cutoff, steady_cutoff) = self.cutoff_pair;
         let n_to_m = lever / (self.mass_kg * g_eff);
         let mut tracking = false;
 

@@ -180,13 +180,16 @@ impl LowPass {
             self.state = x;
             self.initialised = true;
         } else {
-            let alpha = if self.memo.0 == cutoff_hz && self.memo.1 == period_s {
-                self.memo.2
-            } else {
-                let a = Self::alpha(cutoff_hz, period_s);
-                self.memo = (cutoff_hz, period_s, a);
-                a
-            };
+            // Reuse α while cutoff and period are unchanged (period within 0.1 %: time stamps
+            // rounded to 10 µs jitter by that much; α changes by < 0.1 % of itself).
+            let alpha =
+                if self.memo.0 == cutoff_hz && (self.memo.1 - period_s).abs() <= 1e-3 * period_s {
+                    self.memo.2
+                } else {
+                    let a = Self::alpha(cutoff_hz, period_s);
+                    self.memo = (cutoff_hz, period_s, a);
+                    a
+                };
             self.state += alpha * (x - self.state);
         }
         self.state
