@@ -7,7 +7,7 @@ wrote back into ALMemory, the way a NAOqi script on the robot would.
 Opens a real `qi.Session`, resolves "ALMemory" with session.service(), reads the daemon's keys
 with getListData and getData, and (with --watch-seconds) subscribes to the force event and to
 the <prefix>/Force/X key with ALMemory.subscriber() for S seconds, counting the signals it
-receives. Prints exactly one JSON object on stdout:
+receives (it writes the line `subscribed` to stderr once both subscriptions are made). Prints exactly one JSON object on stdout:
 
     {"values": {"NaoForce/Force/X": -1.98, ...}, "getData_x": -1.98,
      "changes_seen": 118, "events": [1.0], "x_series": [...]}
@@ -84,6 +84,9 @@ def main():
         x_sub = mem.subscriber(keys[0])
         x_sub.signal.connect(lambda v: (lock.acquire(), x_series.append(plain(v)), lock.release()))
         subs = [ev_sub, x_sub]
+        # tell the test we are listening (stderr: stdout is for the result)
+        sys.stderr.write("subscribed\n")
+        sys.stderr.flush()
         deadline = time.time() + min(a.watch_seconds, 60.0)
         while time.time() < deadline:
             time.sleep(0.05)

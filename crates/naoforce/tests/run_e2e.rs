@@ -149,6 +149,16 @@ impl Drop for Proc {
     }
 }
 
+/// Kills a child that is not a `naoforce` process (the libqi peer) when the test ends.
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 fn replay(listen: &str) -> (Proc, String) {
     replay_at(&session(), listen, 1.0)
 }
@@ -375,30 +385,78 @@ fn run_estimates_the_pull_and_publishes_to_ndjson_csv_and_almemory() {
 }
 
 #[test]
-fn libqi_sees_the_estimate_change_live() {
+fn libqi_sees_the_estimate_change_live_and_gets_the_threshold_event() {
     let Some(py) = qi_python() else { return };
     let (_replay, url) = replay("tcp://127.0.0.1:0");
-    let mut run = run_daemon(&url, 4.0, &["--ndjson", "off"]);
-    // watch while the daemon writes
-    std::thread::sleep(Duration::from_millis(1500));
-    let out = Command::new(py)
-        .arg(repo().join("tests/peers/run_readback.py"))
-        .args(["--url", &url, "--watch-seconds", "1.5"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    // the libqi client subscribes first (to the force event and to NaoForce/Force/X) ...
+    let mut watcher = KillOnDrop(
+        Command::new(py)
+            .arg(repo().join("tests/peers/run_readback.py"))
+            .args(["--url", &url, "--watch-seconds", "5"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
     );
-    let v: Json = serde_json::from_slice(&out.stdout).unwrap();
+    let (tx, rx) = mpsc::channel();
+    let err = watcher.0.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for l in BufReader::new(err).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        match rx.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
+            Ok(l) if l == "subscribed" => break,
+            Ok(_) => continue,
+            Err(_) => {
+                panic!("the libqi watcher did not subscribe within 20 s");
+            }
+        }
+    }
+    // ... then the daemon runs through the pull (2 N at t = 1 s; the event threshold is 2 N)
+    let mut run = run_daemon(&url, 4.0, &["--ndjson", "off"]);
     assert!(
         run.wait(Duration::from_secs(30)).success(),
         "{}",
         run.stderr()
     );
-    let tick = v["values"]["NaoForce/Tick"].as_i64().unwrap_or(0);
-    assert!(tick > 60, "libqi read tick {tick}: {v}");
+    let raised = summary_of(&run.rest())["summary"]["events_raised"]
+        .as_u64()
+        .unwrap_or(0);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while watcher.0.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            panic!("the libqi watcher did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut stdout = String::new();
+    watcher
+        .0
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut stdout)
+        .unwrap();
+    assert!(watcher.0.wait().unwrap().success(), "libqi watcher failed");
+    let v: Json = serde_json::from_str(&stdout).unwrap();
+    let changes = v["changes_seen"].as_u64().unwrap_or(0);
+    assert!(
+        changes > 60,
+        "libqi saw {changes} updates of NaoForce/Force/X: {v}"
+    );
+    let events = v["events"].as_array().cloned().unwrap_or_default();
+    // every event the daemon raised reached the libqi subscriber, the first one being the rise
+    assert_eq!(events.len() as u64, raised, "daemon raised {raised}: {v}");
+    if raised > 0 {
+        assert_eq!(events[0].as_f64(), Some(1.0), "{v}");
+    }
+    assert!(
+        v["values"]["NaoForce/Tick"].as_i64().unwrap_or(0) > 60,
+        "{v}"
+    );
 }
 
 #[test]
@@ -572,5 +630,56 @@ fn sigterm_finishes_cleanly_with_exit_0_and_a_complete_csv() {
         h["estimates"].as_u64().unwrap(),
         "every estimate is in the CSV"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn robot_time_from_dcm_time_stamps_the_samples() {
+    // The session with a DCM/Time column (integer ms, as a NAO's DCM clock), served by replay.
+    let dir = tmpdir("dcm");
+    let src = std::fs::read_to_string(session()).unwrap();
+    let mut out = String::new();
+    for line in src.lines() {
+        if line.starts_with('#') {
+            out.push_str(line);
+        } else if line.starts_with("time_s,") {
+            out.push_str(line);
+            out.push_str(",DCM/Time");
+        } else {
+            let t: f64 = line.split(',').next().unwrap().parse().unwrap();
+            out.push_str(line);
+            out.push_str(&format!(",{}", 5_000_000 + (t * 1000.0).round() as i64));
+        }
+        out.push('\n');
+    }
+    let rec = dir.join("with_dcm.csv");
+    std::fs::write(&rec, out).unwrap();
+    let (_replay, url) = replay_at(&rec, "tcp://127.0.0.1:0", 1.0);
+    let mut run = run_daemon(&url, 3.0, &["--ndjson", "127.0.0.1:0"]);
+    let addr = run
+        .line_starting("ndjson listening on ", Duration::from_secs(20))
+        .trim_start_matches("ndjson listening on ")
+        .to_string();
+    let sub = subscribe(&addr, Duration::from_secs(30));
+    assert!(
+        run.wait(Duration::from_secs(30)).success(),
+        "{}",
+        run.stderr()
+    );
+    let lines = sub.join().unwrap();
+    assert!(lines.len() > 100);
+    assert!(lines.iter().all(|l| l["robot_time"] == true));
+    // robot time advances in whole DCM milliseconds, by about one 60 Hz row per tick
+    let dts: Vec<f64> = lines
+        .windows(2)
+        .map(|w| f(&w[1]["time_s"]) - f(&w[0]["time_s"]))
+        .collect();
+    assert!(dts.iter().all(|d| *d > 0.0), "robot time must increase");
+    for d in &dts {
+        let ms = d * 1000.0;
+        assert!((ms - ms.round()).abs() < 1e-6, "not whole ms: {ms}");
+    }
+    let mean = dts.iter().sum::<f64>() / dts.len() as f64;
+    assert!((mean - 1.0 / 60.0).abs() < 0.004, "mean step {mean}");
     let _ = std::fs::remove_dir_all(&dir);
 }
