@@ -1,10 +1,13 @@
-//! Prints the results table on the simulated sessions (run with `--nocapture`).
+//! Reports (not checks; the checks are in sim_targets.rs): the results table on the simulated
+//! sessions and the noise/settling sweep. Run:
+//! `cargo test --release -p naoforce-observer --test sim_report -- --ignored --nocapture`.
 mod common;
 use common::*;
 use naoforce_observer::ObserverConfig;
 use naoforce_observer::config::EstimatorKind;
 
 #[test]
+#[ignore]
 fn print_results_table() {
     let kalman = ObserverConfig {
         estimator: EstimatorKind::Kalman,
