@@ -75,9 +75,8 @@ fn client_options(period: Duration) -> ClientOptions {
 }
 
 async fn open(url: &str, opts: &ClientOptions) -> anyhow::Result<(Client, AlMemory)> {
-    let client = Client::connect(url, opts.clone())
-        .await
-        .with_context(|| format!("cannot connect to {url}"))?;
+    // The transport's errors already name the URL.
+    let client = Client::connect(url, opts.clone()).await?;
     let memory = AlMemory::new(&client)
         .await
         .with_context(|| format!("{url}: cannot resolve ALMemory"))?;
@@ -85,8 +84,8 @@ async fn open(url: &str, opts: &ClientOptions) -> anyhow::Result<(Client, AlMemo
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let cfg = config::load(&args.config)
-        .with_context(|| format!("failed to load config {}", args.config.display()))?;
+    // config::load's errors name the file (and line).
+    let cfg = config::load(&args.config)?;
     let url = args.url.clone().unwrap_or_else(|| cfg.robot.url.clone());
     let period = cfg.robot.period;
     if let Some(d) = args.duration
@@ -120,6 +119,8 @@ async fn record(
     out: &Path,
     duration: Option<Duration>,
 ) -> anyhow::Result<()> {
+    let shutdown = super::replay::shutdown_signal();
+    tokio::pin!(shutdown);
     let opts = client_options(period);
     let (mut client, mut memory) = open(url, &opts).await?;
 
@@ -199,8 +200,6 @@ async fn record(
     let deadline = duration.map(|d| tokio::time::Instant::from_std(start + d));
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let shutdown = super::replay::shutdown_signal();
-    tokio::pin!(shutdown);
     let until_deadline = async {
         match deadline {
             Some(d) => tokio::time::sleep_until(d).await,

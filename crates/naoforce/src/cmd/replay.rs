@@ -80,8 +80,9 @@ pub fn parse_listen(url: &str) -> anyhow::Result<SocketAddr> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let recording = Recording::from_path(&args.recording)
-        .with_context(|| format!("failed to read recording {}", args.recording.display()))?;
+    // RecordingError names the file (and line).
+    let recording =
+        Recording::from_path(&args.recording).context("failed to read the recording")?;
     for w in recording.warnings() {
         tracing::warn!("{w}");
     }
@@ -124,6 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             ..ServerConfig::default()
         };
         let server = Server::new(Arc::new(backend), config);
+        let shutdown = shutdown_signal();
         {
             let mut out = std::io::stdout().lock();
             writeln!(out, "listening on tcp://{local}").context("failed to write to stdout")?;
@@ -140,7 +142,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             "serving the recording as ALMemory on tcp://{local}"
         );
         server
-            .serve_tcp(listener, shutdown_signal())
+            .serve_tcp(listener, shutdown)
             .await
             .context("server failed")?;
         tracing::info!("stopped");
@@ -149,27 +151,37 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Completes on SIGINT (Ctrl-C) or SIGTERM.
-pub async fn shutdown_signal() {
+/// Installs SIGINT (Ctrl-C) and SIGTERM handlers **now** and returns a future that completes
+/// on either. (Installing them before announcing readiness means a signal sent right after the
+/// `listening on` line is never lost to the default action.) Must run inside a runtime.
+pub fn shutdown_signal() -> impl std::future::Future<Output = ()> {
     #[cfg(unix)]
-    {
+    let handlers = {
         use tokio::signal::unix::{SignalKind, signal};
-        let term = signal(SignalKind::terminate());
-        let int = signal(SignalKind::interrupt());
-        match (term, int) {
-            (Ok(mut term), Ok(mut int)) => {
-                tokio::select! {
-                    _ = term.recv() => tracing::info!("SIGTERM: stopping"),
-                    _ = int.recv() => tracing::info!("SIGINT: stopping"),
-                }
-                return;
+        match (
+            signal(SignalKind::terminate()),
+            signal(SignalKind::interrupt()),
+        ) {
+            (Ok(term), Ok(int)) => Some((term, int)),
+            _ => {
+                tracing::warn!("cannot install signal handlers; falling back to Ctrl-C only");
+                None
             }
-            _ => tracing::warn!("cannot install signal handlers; falling back to Ctrl-C only"),
         }
-    }
-    if tokio::signal::ctrl_c().await.is_err() {
-        // No way to wait for a signal: never complete (the process is killed instead).
-        std::future::pending::<()>().await;
+    };
+    async move {
+        #[cfg(unix)]
+        if let Some((mut term, mut int)) = handlers {
+            tokio::select! {
+                _ = term.recv() => tracing::info!("SIGTERM: stopping"),
+                _ = int.recv() => tracing::info!("SIGINT: stopping"),
+            }
+            return;
+        }
+        if tokio::signal::ctrl_c().await.is_err() {
+            // No way to wait for a signal: never complete (the process is killed instead).
+            std::future::pending::<()>().await;
+        }
     }
 }
 
