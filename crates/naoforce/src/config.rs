@@ -38,7 +38,7 @@ pub const BUILTINS: &[(&str, &str, &str)] = &[
 
 /// Keys (as table paths) whose string values are file paths, resolved relative to the file
 /// that sets them. Built-in model names (`"nao-v5"`) are left alone.
-pub const PATH_KEYS: &[&[&str]] = &[&["robot", "urdf"]];
+pub const PATH_KEYS: &[&[&str]] = &[&["robot", "urdf"], &["sinks", "csv", "path"]];
 
 /// Longest `extends` chain accepted (guards against cycles and runaway chains).
 const MAX_LAYERS: usize = 16;
@@ -55,6 +55,8 @@ pub struct Config {
     pub robot: RobotConfig,
     /// The estimator.
     pub observer: ObserverConfig,
+    /// Where `naoforce run` publishes (`daemon/sinks_config.rs`).
+    pub sinks: crate::daemon::sinks_config::SinksConfig,
 }
 
 /// `[robot]`.
@@ -247,6 +249,7 @@ impl Config {
         self.observer
             .validate()
             .map_err(|e| format!("observer.{e}"))?;
+        self.sinks.validate()?;
         Ok(())
     }
 
@@ -334,6 +337,7 @@ fn resolve_path_key(table: &mut toml::Table, key_path: &[&str], dir: &Path) {
         }
     }
     if let Some(toml::Value::String(s)) = t.get_mut(*last)
+        && !s.is_empty()
         && !BUNDLED_URDFS.contains(&s.as_str())
         && Path::new(s.as_str()).is_relative()
     {
@@ -585,6 +589,29 @@ mod tests {
         // From the built-in V6 base, untouched by the layers above.
         assert_eq!(c.observer.imu.accelerometer_sign, [-1.0, -1.0, -1.0]);
         assert_eq!(c.extends, None);
+    }
+
+    #[test]
+    fn sinks_section_merges_and_resolves_the_csv_path() {
+        let d = tmpdir("sinks");
+        let p = d.join("robot.toml");
+        std::fs::write(
+            &p,
+            "extends = \"nao-v5\"\n[sinks.csv]\npath = \"out/est.csv\"\n[sinks.almemory]\nprefix = \"Nao17\"\n",
+        )
+        .unwrap();
+        let c = load(&p).unwrap();
+        assert_eq!(
+            c.sinks.csv.path,
+            d.join("out/est.csv").display().to_string()
+        );
+        assert_eq!(c.sinks.almemory.prefix, "Nao17");
+        assert!(c.sinks.ndjson.enabled);
+        // Empty = no CSV: stays empty, not the directory.
+        assert_eq!(load(Path::new("nao-v5")).unwrap().sinks.csv.path, "");
+        std::fs::write(&p, "[sinks.ndjson]\nqueue_lines = 0\n").unwrap();
+        let e = format!("{:#}", load(&p).unwrap_err());
+        assert!(e.contains("sinks.ndjson.queue_lines"), "{e}");
     }
 
     #[test]

@@ -270,3 +270,55 @@ fn docs_name_every_config_key() {
         "keys not documented in docs/configuration.md: {missing:?}"
     );
 }
+
+/// The default column of docs/configuration.md agrees with `check-config nao-v5` for every
+/// scalar key (numbers within 0.01 %, booleans, strings).
+#[test]
+fn docs_defaults_match_the_built_in_values() {
+    fn lookup<'a>(t: &'a toml::Table, key: &str) -> Option<&'a toml::Value> {
+        let mut parts = key.split('.');
+        let mut v = t.get(parts.next()?)?;
+        for p in parts {
+            v = v.as_table()?.get(p)?;
+        }
+        Some(v)
+    }
+    let docs = std::fs::read_to_string(repo_file("docs/configuration.md")).unwrap();
+    let t = merged(&naoforce(&["check-config", "nao-v5"]));
+    let mut checked = 0;
+    for line in docs.lines().filter(|l| l.starts_with("| `")) {
+        let cells: Vec<&str> = line.split(" | ").collect();
+        let key = cells[0].trim_start_matches("| ").trim_matches('`');
+        let Some(value) = lookup(&t, key) else {
+            continue;
+        };
+        let Some(default) = cells.get(2).and_then(|c| c.split('`').nth(1)) else {
+            continue;
+        };
+        match value {
+            toml::Value::Float(f) => {
+                if let Ok(d) = default.parse::<f64>() {
+                    assert!(
+                        (d - f).abs() <= 1e-4 * f.abs().max(1e-9),
+                        "{key}: docs {d}, built-in {f}"
+                    );
+                    checked += 1;
+                }
+            }
+            toml::Value::Integer(i) => {
+                assert_eq!(default.parse::<i64>().ok(), Some(*i), "{key}");
+                checked += 1;
+            }
+            toml::Value::Boolean(b) => {
+                assert_eq!(default, b.to_string(), "{key}");
+                checked += 1;
+            }
+            toml::Value::String(s) => {
+                assert_eq!(default, format!("{s:?}"), "{key}");
+                checked += 1;
+            }
+            _ => {}
+        }
+    }
+    assert!(checked > 30, "only {checked} defaults checked");
+}
