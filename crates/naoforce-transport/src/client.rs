@@ -537,8 +537,14 @@ impl Client {
             p.calls.insert(id, tx);
         }
         if self.inner.tx.send(buf).is_err() {
-            lock(&self.inner.shared.pending).calls.remove(&id);
-            return Err(CloseReason::ClientDropped.to_error());
+            // The driver has stopped: report why.
+            let mut p = lock(&self.inner.shared.pending);
+            p.calls.remove(&id);
+            return Err(p
+                .closed
+                .as_ref()
+                .unwrap_or(&CloseReason::ClientDropped)
+                .to_error());
         }
         let timeout = self.inner.opts.call_timeout;
         let answer = match tokio::time::timeout(timeout, rx).await {
