@@ -105,6 +105,64 @@ fn bench_step(c: &mut Criterion) {
         });
     }
     group.finish();
+
+    // The machine is shared: also print the fastest of many short batches (the cost of a step
+    // when the bench had a core to itself).
+    for (name, session, estimator) in [
+        (
+            "step_low_pass_sway",
+            "sway_1Hz_60hz",
+            EstimatorKind::LowPass,
+        ),
+        ("step_kalman_sway", "sway_1Hz_60hz", EstimatorKind::Kalman),
+        (
+            "step_low_pass_standing",
+            "stand_pull_back_2N_60hz",
+            EstimatorKind::LowPass,
+        ),
+    ] {
+        let data = samples(&model, session);
+        let cfg = ObserverConfig {
+            estimator,
+            ..ObserverConfig::default()
+        };
+        let Ok(mut obs) = Observer::new(&cfg, model.clone()) else {
+            return;
+        };
+        let mut best = f64::INFINITY;
+        let batch = 200usize;
+        let mut t_offset = 0.0;
+        let period = data.len() as f64 / 60.0;
+        let mut sample = data[0].clone();
+        let mut i = 0usize;
+        for _ in 0..2000 {
+            let start = std::time::Instant::now();
+            for _ in 0..batch {
+                let src = &data[i];
+                sample.time_s = src.time_s + t_offset;
+                sample.fsr_kg = src.fsr_kg;
+                sample.accelerometer = src.accelerometer;
+                sample.gyroscope = src.gyroscope;
+                sample.angle_rad = src.angle_rad;
+                sample
+                    .joints
+                    .as_mut_slice()
+                    .copy_from_slice(src.joints.as_slice());
+                i += 1;
+                if i == data.len() {
+                    i = 0;
+                    t_offset += period;
+                }
+                black_box(obs.step(black_box(&sample)));
+            }
+            best = best.min(start.elapsed().as_secs_f64() / batch as f64);
+        }
+        println!(
+            "observer/{name}: fastest batch of {batch} steps: {:.3} µs/step = {:.0} k steps/s",
+            best * 1e6,
+            1e-3 / best
+        );
+    }
 }
 
 criterion_group!(benches, bench_step);
