@@ -71,12 +71,13 @@ fn load_model(urdf: Option<&Path>, options: &ModelOptions) -> anyhow::Result<Rob
         None => RobotModel::from_urdf_str_with(bundled::NAO_V5_URDF, "bundled nao-v5", options)
             .context("failed to load the bundled NAO V5 model"),
         Some(path) => {
-            if !path.exists() {
-                if let Some(xml) = path.to_str().and_then(bundled::by_name) {
-                    let name = format!("bundled {}", path.display());
-                    return RobotModel::from_urdf_str_with(xml, &name, options)
-                        .with_context(|| format!("failed to load the {name} model"));
-                }
+            let bundled_xml = (!path.exists())
+                .then(|| path.to_str().and_then(bundled::by_name))
+                .flatten();
+            if let Some(xml) = bundled_xml {
+                let name = format!("bundled {}", path.display());
+                return RobotModel::from_urdf_str_with(xml, &name, options)
+                    .with_context(|| format!("failed to load the {name} model"));
             }
             // The error names the file already.
             Ok(RobotModel::from_urdf_file_with(path, options)?)
