@@ -161,6 +161,10 @@ impl Cutoffs {
     }
 }
 
+/// A foot carrying less than this share of the weight counts as "lightly loaded" for the
+/// landing detector.
+const LANDING_LIGHT_FRACTION: f64 = 0.25;
+
 /// Samples at the end of the tare window that are dropped when a push ends it early.
 const TARE_GUARD: usize = 4;
 
@@ -420,13 +424,18 @@ impl Observer {
             SupportFoot::Left
         };
 
-        // Landing: a foot that had no contact now carries load, or its load jumps.
+        // Landing: a foot that had no contact now carries load, or a lightly loaded foot's load
+        // jumps (touch-down seen one sample late). A loaded foot whose load rises fast (a push
+        // shifting the weight) is not a landing.
         let mut landing = false;
         let totals = [left_total, right_total];
+        let light_n = LANDING_LIGHT_FRACTION * self.mass_kg * g;
         if self.started {
             for (now, before) in totals.iter().zip(self.prev_total_n.iter()) {
                 let rate = (now - before) / dt;
-                if (*before <= contact && *now > contact) || rate > cfg.landing.rate_threshold_n_s {
+                if (*before <= contact && *now > contact)
+                    || (*before < light_n && rate > cfg.landing.rate_threshold_n_s)
+                {
                     landing = true;
                 }
             }

@@ -242,12 +242,15 @@ fn landing_spike_does_not_reach_the_output() {
     let model = v5_model();
     let mut cfg = ObserverConfig::default();
     cfg.tare.enabled = false;
+    cfg.gait.mode = GaitModeSetting::Walking;
     let mut obs = Observer::new(&cfg, model.clone()).unwrap();
     let mut worst: f64 = 0.0;
     for i in 0..180 {
         let t = i as f64 / 60.0;
-        // A 2-sample impact spike on the right foot's front cells at 1 s (as a landing makes).
-        let mut s = static_sample(&model, t, [0.0, 0.0], None);
+        // Right foot in the air until 1 s, then it lands with an impact spike on its front cells
+        // (2 samples). Only x is consistent with the moment balance in this synthetic stance.
+        let share = if i < 60 { Some(1.0) } else { Some(0.5) };
+        let mut s = static_sample(&model, t, [0.0, 0.0], share);
         if (60..62).contains(&i) {
             s.fsr_kg[4] += 1.5;
             s.fsr_kg[5] += 1.5;
@@ -256,12 +259,42 @@ fn landing_spike_does_not_reach_the_output() {
         if i == 60 {
             assert!(e.flags.has(QualityFlags::LANDING), "{:?}", e.flags);
         }
-        if e.force_x_n.abs().max(e.force_y_n.abs()) > 0.5 {
-            eprintln!("{i}: {e:?}");
+        if i > 10 {
+            worst = worst.max(e.force_raw_x_n.abs());
         }
-        worst = worst.max(e.force_x_n.abs()).max(e.force_y_n.abs());
     }
-    assert!(worst < 0.5, "output spike {worst} N");
+    assert!(worst < 0.3, "output spike {worst} N");
+    // Without the landing hold the same spike does reach the output.
+    cfg.landing.enabled = false;
+    let mut obs = Observer::new(&cfg, model.clone()).unwrap();
+    let mut worst_off: f64 = 0.0;
+    for i in 0..180 {
+        let share = if i < 60 { Some(1.0) } else { Some(0.5) };
+        let mut s = static_sample(&model, i as f64 / 60.0, [0.0, 0.0], share);
+        if (60..62).contains(&i) {
+            s.fsr_kg[4] += 1.5;
+            s.fsr_kg[5] += 1.5;
+        }
+        let e = obs.step(&s);
+        if i > 10 {
+            worst_off = worst_off.max(e.force_raw_x_n.abs());
+        }
+    }
+    assert!(worst_off > 2.0 * worst, "{worst_off} vs {worst}");
+}
+
+#[test]
+fn a_fast_weight_shift_of_a_loaded_foot_is_not_a_landing() {
+    let model = v5_model();
+    let mut cfg = ObserverConfig::default();
+    cfg.tare.enabled = false;
+    let mut obs = Observer::new(&cfg, model.clone()).unwrap();
+    for i in 0..120 {
+        // A 4 N lateral step at 1 s shifts ~12 N between the feet within one sample.
+        let f = if i >= 60 { [0.0, 4.0] } else { [0.0, 0.0] };
+        let e = obs.step(&static_sample(&model, i as f64 / 60.0, f, None));
+        assert!(!e.flags.has(QualityFlags::LANDING), "sample {i}");
+    }
 }
 
 #[test]
