@@ -9,7 +9,8 @@ medians (microseconds) and the ratio naoforce / libqi-python.
         --naoforce target/release/naoforce [--calls 2000]
 
 Everything runs on 127.0.0.1; the server is stopped at the end (it also
-exits by itself after --max-seconds).
+exits by itself after --max-seconds). With --url (and --keys-csv) it measures
+an already running server instead, e.g. `naoforce replay`.
 """
 
 import argparse
@@ -85,9 +86,21 @@ def main():
     ap.add_argument("--naoforce", required=True, help="path to the naoforce binary (release)")
     ap.add_argument("--calls", type=int, default=2000)
     ap.add_argument("--max-seconds", type=float, default=300)
+    ap.add_argument("--url", help="benchmark an already running server (e.g. `naoforce replay`) "
+                    "instead of starting the libqi-python ALMemory peer")
+    ap.add_argument("--keys-csv", help="take the 30 keys from this recording's header "
+                    "(columns after time_s) instead of the peer's keys")
     args = ap.parse_args()
 
-    server, url = start_server(args.max_seconds)
+    global KEYS
+    if args.keys_csv:
+        with open(args.keys_csv) as f:
+            header = next(line for line in f if not line.startswith("#"))
+        KEYS = header.strip().split(",")[1:31]
+    if args.url:
+        server, url = None, args.url
+    else:
+        server, url = start_server(args.max_seconds)
     try:
         out = subprocess.run([args.naoforce, "keys", "--url", url, "--repeat", str(args.calls)] + KEYS,
                              capture_output=True, text=True, timeout=args.max_seconds)
@@ -96,16 +109,18 @@ def main():
         rust = json.loads(out.stdout)
         py = python_loop(url, args.calls)
     finally:
-        server.stdin.close()
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        if server is not None:
+            server.stdin.close()
+            try:
+                server.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                server.kill()
 
     py_p50 = statistics.median(py)
     print(json.dumps({
         "calls": args.calls,
         "keys": len(KEYS),
+        "url": url,
         "naoforce_p50_us": rust["p50_us"],
         "naoforce_p90_us": rust["p90_us"],
         "naoforce_p99_us": rust["p99_us"],
