@@ -561,6 +561,8 @@ pub struct Generator<'m> {
     fine: u64,
     /// Current body unknowns (θ, φ) — the Newton warm start.
     u: [f64; 2],
+    /// d(CoM x, y)/d(θ, φ) of the last solve (chord-method Jacobian).
+    jacobian: Option<[[f64; 2]; 2]>,
     index: u64,
     rows: u64,
     last_land_s: [f64; 2],
@@ -775,6 +777,7 @@ impl<'m> Generator<'m> {
             delta: [[0.0; 2]; 2],
             fine: 0,
             u: [0.0, 0.0],
+            jacobian: None,
             index: 0,
             rows,
             last_land_s: [f64::NEG_INFINITY; 2],
@@ -941,22 +944,32 @@ impl<'m> Generator<'m> {
         t: f64,
     ) -> Result<Pose, ScenarioError> {
         let mut u = self.u;
-        for _ in 0..12 {
+        for iteration in 0..12 {
             let p = self.pose(u, lift, support);
             let r = [p.com[0] - target[0], p.com[1] - target[1]];
             if r[0].abs() < 1e-11 && r[1].abs() < 1e-11 {
                 self.u = u;
                 return Ok(p);
             }
-            const D: f64 = 1e-6;
-            let pa = self.pose([u[0] + D, u[1]], lift, support);
-            let pb = self.pose([u[0], u[1] + D], lift, support);
-            let j = [
-                [(pa.com[0] - p.com[0]) / D, (pb.com[0] - p.com[0]) / D],
-                [(pa.com[1] - p.com[1]) / D, (pb.com[1] - p.com[1]) / D],
-            ];
+            // Chord method: the Jacobian of the previous solve is reused (the pose changes
+            // little from sample to sample) and refreshed when convergence is slow.
+            let j = match self.jacobian {
+                Some(j) if iteration < 3 => j,
+                _ => {
+                    const D: f64 = 1e-6;
+                    let pa = self.pose([u[0] + D, u[1]], lift, support);
+                    let pb = self.pose([u[0], u[1] + D], lift, support);
+                    let j = [
+                        [(pa.com[0] - p.com[0]) / D, (pb.com[0] - p.com[0]) / D],
+                        [(pa.com[1] - p.com[1]) / D, (pb.com[1] - p.com[1]) / D],
+                    ];
+                    self.jacobian = Some(j);
+                    j
+                }
+            };
             let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
             if !(det.abs() > 1e-12) {
+                self.jacobian = None;
                 break;
             }
             let du = [
@@ -965,6 +978,7 @@ impl<'m> Generator<'m> {
             ];
             u = [u[0] - du[0], u[1] - du[1]];
             if !(u[0].abs() < 0.6 && u[1].abs() < 0.35) {
+                self.jacobian = None;
                 break;
             }
         }

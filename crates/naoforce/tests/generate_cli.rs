@@ -174,36 +174,39 @@ fn generate_estimate_score_round_trip() {
 #[test]
 fn nao_v6_sessions_use_v6_accelerometer_signs() {
     let d = tmpdir("v6");
-    let (s5, _) = generate(
-        &d,
-        "v5",
-        &["--scenario", "stand", "--duration", "0.5", "--clean"],
-    );
-    let (s6, _) = generate(
-        &d,
-        "v6",
-        &[
+    let args = |model: &'static str| -> Vec<&'static str> {
+        vec![
             "--scenario",
-            "stand",
+            "sway",
             "--duration",
-            "0.5",
+            "3",
             "--clean",
             "--model",
-            "nao-v6",
-        ],
-    );
-    let col = |text: &str, key: &str| -> f64 {
+            model,
+        ]
+    };
+    let (s5, _) = generate(&d, "v5", &args("nao-v5"));
+    let (s6, _) = generate(&d, "v6", &args("nao-v6"));
+    let col = |text: &str, key: &str| -> Vec<f64> {
         let h: Vec<&str> = header(text).split(',').collect();
         let i = h.iter().position(|c| c.contains(key)).unwrap();
-        let last = text.lines().last().unwrap();
-        last.split(',').nth(i).unwrap().parse().unwrap()
+        text.lines()
+            .filter(|l| !l.starts_with('#'))
+            .skip(1)
+            .map(|l| l.split(',').nth(i).unwrap().parse().unwrap())
+            .collect()
     };
-    // Upright: z reads −9.81 on both; V5 and V6 differ in the sign of y only, which is ≈ 0 here,
-    // so check the metadata and the z axis.
-    assert!((col(&s5, "AccelerometerZ") + 9.81).abs() < 0.05);
-    assert!((col(&s6, "AccelerometerZ") + 9.81).abs() < 0.05);
+    // Same sway: z reads ≈ −9.81 on both; the lateral axis is mirrored (V5 +f_y, V6 −f_y);
+    // the z gyro is negated on V5 only.
+    let (y5, y6) = (col(&s5, "AccelerometerY"), col(&s6, "AccelerometerY"));
+    let dot: f64 = y5.iter().zip(&y6).map(|(a, b)| a * b).sum();
+    let norm: f64 = y5.iter().map(|a| a * a).sum();
+    assert!(norm > 1.0, "sway should move the accelerometer: {norm}");
     assert!(
-        s6.contains("accelerometer_sign [-1.00000, -1.00000, -1.00000]"),
-        "{s6:.400}"
+        dot < -0.9 * norm,
+        "V6 AccelerometerY should be the mirror of V5: {dot} vs {norm}"
     );
+    let z6 = col(&s6, "AccelerometerZ");
+    assert!(z6.iter().all(|z| (z + 9.81).abs() < 0.5));
+    assert!(s6.contains("accelerometer_sign [-1.00000, -1.00000, -1.00000]"));
 }
