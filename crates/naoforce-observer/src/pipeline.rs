@@ -154,11 +154,13 @@ pub fn deadband(x: f64, band: f64) -> f64 {
 
 /// First-order low-pass filter `y += α·(x − y)` with `α = 1 − exp(−2π·f_c·T)` (exact
 /// discretisation of `τ·ẏ + y = x`, `τ = 1/(2π f_c)`). The cutoff may change between steps
-/// without a jump in the output (the state is kept).
+/// without a jump in the output (the state is kept). At start-up `α` is at least `1/k` for the
+/// k-th sample: the output is the running mean until the filter's memory is shorter than that.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LowPass {
     state: f64,
     initialised: bool,
+    count: u32,
     // Memo of the last (cutoff, period) → α (saves an exp per step at a fixed rate).
     memo: (f64, f64, f64),
 }
@@ -179,7 +181,9 @@ impl LowPass {
         if !self.initialised {
             self.state = x;
             self.initialised = true;
+            self.count = 1;
         } else {
+            self.count = self.count.saturating_add(1);
             // Reuse α while cutoff and period are unchanged (period within 0.1 %: time stamps
             // rounded to 10 µs jitter by that much; α changes by < 0.1 % of itself).
             let alpha =
@@ -190,6 +194,9 @@ impl LowPass {
                     self.memo = (cutoff_hz, period_s, a);
                     a
                 };
+            // Start-up: the running mean of the samples so far until the filter's own memory is
+            // shorter (no transient from a noisy first sample).
+            let alpha = alpha.max(1.0 / f64::from(self.count));
             self.state += alpha * (x - self.state);
         }
         self.state
@@ -496,9 +503,15 @@ mod tests {
     fn low_pass_has_the_right_time_constant_and_no_startup_transient() {
         let mut lp = LowPass::default();
         assert_eq!(lp.update(3.0, 4.0, 0.01), 3.0);
+        // Start-up: the running mean, not a slow decay from the first sample.
+        let mut lp = LowPass::default();
+        lp.update(1.0, 0.1, 0.01);
+        assert_eq!(lp.update(-1.0, 0.1, 0.01), 0.0);
         // Step from 0: after one time constant the output is at 1 − 1/e.
         let mut lp = LowPass::default();
-        lp.update(0.0, 1.0, 0.001);
+        for _ in 0..10_000 {
+            lp.update(0.0, 1.0, 0.001);
+        }
         let tau = 1.0 / (2.0 * std::f64::consts::PI);
         let n = (tau / 0.001).round() as usize;
         let mut y = 0.0;
@@ -541,7 +554,9 @@ mod tests {
         assert!(y > 0.8, "{y}");
         // The steady cutoff alone would be far slower.
         let mut slow = LowPass::default();
-        slow.update(0.0, 0.5, 1.0 / 60.0);
+        for _ in 0..600 {
+            slow.update(0.0, 0.5, 1.0 / 60.0);
+        }
         let mut ys = 0.0;
         for _ in 0..15 {
             ys = slow.update(1.0, 0.5, 1.0 / 60.0);
