@@ -37,6 +37,9 @@ pub struct Args {
 
 /// The result of an offline run, for the plot and the score.
 pub struct EstimateRun {
+    /// Rows estimated.
+    pub rows: usize,
+    /// The estimates (empty unless asked to keep them).
     pub estimates: Vec<Estimate>,
     pub rows_per_s: f64,
 }
@@ -89,11 +92,43 @@ impl Progress {
     }
 }
 
-/// Run the observer over every row of `recording`, writing the CSV to `out`.
+/// Rows stepped before their CSV lines are formatted (in parallel) and written.
+const CHUNK_ROWS: usize = 4096;
+
+/// Format estimates as CSV lines, splitting the work over up to `threads` threads; the
+/// lines come out in order.
+fn format_rows(rows: &[Estimate], threads: usize) -> Vec<String> {
+    let format = |part: &[Estimate]| {
+        let mut s = String::with_capacity(part.len() * 240);
+        for e in part {
+            e.write_csv_fields(&mut s);
+            s.push('\n');
+        }
+        s
+    };
+    if threads <= 1 || rows.len() < 256 {
+        return vec![format(rows)];
+    }
+    let per = rows.len().div_ceil(threads);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = rows
+            .chunks(per)
+            .map(|part| scope.spawn(move || format(part)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| String::new()))
+            .collect()
+    })
+}
+
+/// Run the observer over every row of `recording`, writing the CSV to `out`. The estimates
+/// are returned too when `keep` (for the plot and the score).
 pub fn estimate_recording(
     config: &crate::config::Config,
     recording: &Recording,
     out: &mut impl std::io::Write,
+    keep: bool,
 ) -> anyhow::Result<EstimateRun> {
     let model = config.robot.urdf.load_model()?;
     let layout = InputLayout::new(&model);
@@ -117,10 +152,11 @@ pub fn estimate_recording(
     let mut last_good: Vec<Option<f64>> = vec![None; layout.keys().len()];
     let mut held_rows = 0usize;
     let mut first_held: Option<(usize, String)> = None;
-    let mut estimates = Vec::with_capacity(recording.len());
-    let mut buf = String::with_capacity(1 << 16);
-    buf.push_str(Estimate::CSV_HEADER);
-    buf.push('\n');
+    let mut estimates = Vec::with_capacity(if keep { recording.len() } else { 0 });
+    let mut chunk: Vec<Estimate> = Vec::with_capacity(CHUNK_ROWS);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
+    out.write_all(Estimate::CSV_HEADER.as_bytes())?;
+    out.write_all(b"\n")?;
     let mut progress = Progress::new(recording.len());
     let started = Instant::now();
     for row in 0..recording.len() {
@@ -157,19 +193,18 @@ pub fn estimate_recording(
                     e.key
                 )
             })?;
-        let est = observer.step(&sample);
-        est.write_csv_fields(&mut buf);
-        buf.push('\n');
-        if buf.len() > (1 << 16) - 512 {
-            out.write_all(buf.as_bytes())?;
-            buf.clear();
-        }
-        estimates.push(est);
-        if row % 256 == 0 {
-            progress.tick(row);
+        chunk.push(observer.step(&sample));
+        if chunk.len() == CHUNK_ROWS || row + 1 == recording.len() {
+            for part in format_rows(&chunk, threads) {
+                out.write_all(part.as_bytes())?;
+            }
+            if keep {
+                estimates.extend_from_slice(&chunk);
+            }
+            chunk.clear();
+            progress.tick(row + 1);
         }
     }
-    out.write_all(buf.as_bytes())?;
     out.flush()?;
     progress.finish();
     let elapsed = started.elapsed().as_secs_f64();
@@ -186,6 +221,7 @@ pub fn estimate_recording(
         } else {
             f64::INFINITY
         },
+        rows: recording.len(),
         estimates,
     })
 }
@@ -196,20 +232,18 @@ pub fn read_truth(path: &std::path::Path) -> anyhow::Result<ForceSeries> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let started = Instant::now();
     let config = crate::config::load(&args.config)?;
     let recording = Recording::from_path(&args.recording)?;
     let out_name = args.out.display().to_string();
     let file =
         std::fs::File::create(&args.out).with_context(|| format!("failed to create {out_name}"))?;
     let mut out = BufWriter::with_capacity(1 << 16, file);
-    let run = estimate_recording(&config, &recording, &mut out)
+    let keep = args.plot.is_some() || args.truth.is_some();
+    let run = estimate_recording(&config, &recording, &mut out, keep)
         .with_context(|| format!("estimate {}", args.recording.display()))?;
     drop(out);
-    tracing::info!(
-        "{} rows in {:.0} rows/s",
-        run.estimates.len(),
-        run.rows_per_s
-    );
+    tracing::info!("{} rows in {:.0} rows/s", run.rows, run.rows_per_s);
     let truth = match &args.truth {
         Some(p) => Some(read_truth(p)?),
         None => None,
@@ -222,9 +256,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
         std::fs::write(plot, svg).with_context(|| format!("failed to write {}", plot.display()))?;
     }
+    let total_s = started.elapsed().as_secs_f64();
     eprintln!(
-        "wrote {out_name}: {} rows ({:.0} rows/s)",
-        run.estimates.len(),
+        "wrote {out_name}: {} rows in {total_s:.3} s ({:.0} rows/s overall incl. reading and \
+         writing; estimator loop {:.0} rows/s)",
+        run.rows,
+        run.rows as f64 / total_s.max(1e-9),
         run.rows_per_s
     );
     if let Some(truth) = &truth {
@@ -586,4 +623,48 @@ pub fn plot_svg(estimates: &[Estimate], truth: Option<&ForceSeries>, title: &str
     }
     svg.push_str("</svg>\n");
     svg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parallel_formatting_keeps_row_order() {
+        let rows: Vec<Estimate> = (0..1000)
+            .map(|i| Estimate {
+                time_s: i as f64 / 60.0,
+                force_x_n: i as f64 * 0.01,
+                ..Estimate::default()
+            })
+            .collect();
+        let one = format_rows(&rows, 1).concat();
+        let three = format_rows(&rows, 3).concat();
+        assert_eq!(one, three);
+        assert_eq!(one.lines().count(), 1000);
+        assert!(
+            one.lines()
+                .nth(999)
+                .unwrap()
+                .starts_with("16.65000,9.9900,")
+        );
+    }
+
+    #[test]
+    fn nice_steps_and_decimation() {
+        assert_eq!(nice_step(10.0, 5.0), 2.0);
+        assert_eq!(nice_step(0.03, 4.0), 0.01);
+        let pts: Vec<(f64, f64)> = (0..10_000).map(|i| (i as f64, (i % 7) as f64)).collect();
+        let d = decimate(&pts, 0.0, 10_000.0, 100);
+        assert!(d.len() <= 200, "{}", d.len());
+        assert!(d.iter().any(|p| p.1 == 6.0) && d.iter().any(|p| p.1 == 0.0));
+        assert!(d.windows(2).all(|w| w[0].0 <= w[1].0));
+    }
+
+    #[test]
+    fn svg_escapes_titles_and_survives_empty_input() {
+        let svg = plot_svg(&[], None, "a <b> & c");
+        assert!(svg.contains("a &lt;b&gt; &amp; c"));
+        assert!(svg.trim_end().ends_with("</svg>"));
+    }
 }
