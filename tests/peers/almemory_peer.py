@@ -172,13 +172,22 @@ class ALMemory(object):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-seconds", type=float, default=120.0)
+    ap.add_argument("--separate-session", action="store_true",
+                    help="host ALMemory in a second session listening on its own port and "
+                         "registered with the first one's ServiceDirectory (like a service "
+                         "living in another NAOqi process)")
     args = ap.parse_args()
 
     session = qi.Session()
     session.listenStandalone("tcp://127.0.0.1:0")
-    memory = ALMemory()
-    session.registerService("ALMemory", memory)
     endpoint = [e for e in session.endpoints() if e.startswith("tcp://127.0.0.1:")][0]
+    memory = ALMemory()
+    host = session
+    if args.separate_session:
+        host = qi.Session()
+        host.connect(endpoint)
+        host.listen("tcp://127.0.0.1:0")
+    host.registerService("ALMemory", memory)
     ENDPOINT_OUT.write(endpoint + "\n")
     ENDPOINT_OUT.flush()
 
@@ -194,6 +203,8 @@ def main():
 
     threading.Thread(target=watch_stdin, daemon=True).start()
     done.wait(args.max_seconds)
+    if host is not session:
+        host.close()
     session.close()
     return 0
 

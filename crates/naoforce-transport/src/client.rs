@@ -213,6 +213,24 @@ impl Client {
     /// Connects to `tcp://HOST[:PORT]` (default port 9559) and runs the qi
     /// handshake, all within `opts.connect_timeout`.
     pub async fn connect(url: &str, opts: ClientOptions) -> Result<Client, TransportError> {
+        Self::connect_with(url, opts, true).await
+    }
+
+    /// Connects to a service's own endpoint (a service hosted by another
+    /// process): authenticate only, no ServiceDirectory set-up, as libqi does
+    /// for service sockets.
+    pub async fn connect_service_endpoint(
+        url: &str,
+        opts: ClientOptions,
+    ) -> Result<Client, TransportError> {
+        Self::connect_with(url, opts, false).await
+    }
+
+    async fn connect_with(
+        url: &str,
+        opts: ClientOptions,
+        full: bool,
+    ) -> Result<Client, TransportError> {
         let (host, port) = parse_url(url)?;
         let timeout = opts.connect_timeout;
         let fut = async {
@@ -223,7 +241,7 @@ impl Client {
                     error,
                 })?;
             let _ = stream.set_nodelay(true);
-            Self::handshake(stream, opts, url.to_string()).await
+            Self::handshake(stream, opts, url.to_string(), full).await
         };
         match tokio::time::timeout(timeout, fut).await {
             Ok(r) => r,
@@ -241,7 +259,8 @@ impl Client {
         S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
     {
         let timeout = opts.connect_timeout;
-        match tokio::time::timeout(timeout, Self::handshake(io, opts, "stream".into())).await {
+        match tokio::time::timeout(timeout, Self::handshake(io, opts, "stream".into(), true)).await
+        {
             Ok(r) => r,
             Err(_) => Err(TransportError::ConnectTimeout {
                 url: "stream".into(),
@@ -250,7 +269,12 @@ impl Client {
         }
     }
 
-    async fn handshake<S>(io: S, opts: ClientOptions, url: String) -> Result<Client, TransportError>
+    async fn handshake<S>(
+        io: S,
+        opts: ClientOptions,
+        url: String,
+        full: bool,
+    ) -> Result<Client, TransportError>
     where
         S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
     {
@@ -273,6 +297,9 @@ impl Client {
             }),
         };
         client.authenticate().await?;
+        if !full {
+            return Ok(client);
+        }
         // ServiceDirectory metaObject, then (pipelined) the two registerEvent
         // calls and machineId, like libqi.
         let sd_meta = client
@@ -420,9 +447,12 @@ impl Client {
 
     /// Looks a service up in the ServiceDirectory and fetches its metaObject.
     ///
-    /// The service is called over this same connection (libqi reuses the
-    /// socket when the ServiceInfo lists the same machine; on a NAO, ALMemory
-    /// lives in the main NAOqi process with the ServiceDirectory).
+    /// Like libqi, the ServiceDirectory connection is reused when the
+    /// ServiceInfo says the service is reachable through it (a
+    /// `qi:ServiceDirectory` endpoint, or a `tcp://` endpoint on the port of
+    /// this connection — on a NAO, ALMemory lives in the main NAOqi process
+    /// with the ServiceDirectory). Otherwise a connection is opened to the
+    /// service's own endpoints (see [`choose_endpoints`]).
     pub async fn service(&self, name: &str) -> Result<RemoteObject, TransportError> {
         let info = self
             .service_directory()
@@ -438,16 +468,46 @@ impl Client {
             .ok_or_else(|| {
                 TransportError::Protocol(format!("ServiceInfo for {name} has no service id"))
             })?;
-        if let Some(endpoints) = fields.get(4).and_then(Value::as_list) {
-            tracing::debug!(
-                service = name,
-                service_id,
-                endpoints = ?endpoints.iter().map(|e| e.to_string()).collect::<Vec<_>>(),
-                "service resolved"
-            );
-        }
-        let mo = self.fetch_meta_object(service_id, MAIN_OBJECT).await?;
-        Ok(RemoteObject::new(self.clone(), service_id, MAIN_OBJECT, mo))
+        let endpoints: Vec<String> = fields
+            .get(4)
+            .and_then(Value::as_list)
+            .unwrap_or_default()
+            .iter()
+            .filter_map(|e| e.as_str().map(str::to_string))
+            .collect();
+        tracing::debug!(service = name, service_id, ?endpoints, "service resolved");
+        let conn = match choose_endpoints(&self.inner.url, &endpoints) {
+            None => self.clone(),
+            Some(candidates) => {
+                let mut last_err = None;
+                let mut found = None;
+                for url in &candidates {
+                    match Self::connect_service_endpoint(url, self.inner.opts.clone()).await {
+                        Ok(c) => {
+                            *lock(&c.inner.machine_id) = self.machine_id();
+                            found = Some(c);
+                            break;
+                        }
+                        Err(e) => {
+                            tracing::debug!(service = name, %url, "service endpoint failed: {e}");
+                            last_err = Some(e);
+                        }
+                    }
+                }
+                match (found, last_err) {
+                    (Some(c), _) => c,
+                    (None, Some(e)) => return Err(e),
+                    (None, None) => {
+                        return Err(TransportError::Protocol(format!(
+                            "service {name} is not reachable through {} and lists no usable endpoint: {endpoints:?}",
+                            self.inner.url
+                        )));
+                    }
+                }
+            }
+        };
+        let mo = conn.fetch_meta_object(service_id, MAIN_OBJECT).await?;
+        Ok(RemoteObject::new(conn, service_id, MAIN_OBJECT, mo))
     }
 
     /// Calls `metaObject(0)` on `service.object`.
@@ -575,6 +635,68 @@ impl Client {
     }
 }
 
+fn is_loopback_host(host: &str) -> bool {
+    host == "localhost"
+        || host
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
+}
+
+/// Decides how to reach a service from its ServiceInfo endpoints, given the
+/// URL of the ServiceDirectory connection: `None` = reuse that connection;
+/// `Some(urls)` = connect to these, in order (may be empty).
+///
+/// Reuse when an endpoint is `qi:ServiceDirectory` or a `tcp://` endpoint has
+/// the port of our connection (host names cannot be compared: the robot lists
+/// its IPs, we may know it as `nao.local`), and always for a connection made
+/// with [`Client::over_stream`]. Otherwise the `tcp://` endpoints, non-loopback
+/// ones first; loopback ones are rewritten to our host when we are not on the
+/// robot itself (libqi skips them for a remote machine).
+pub fn choose_endpoints(our_url: &str, endpoints: &[String]) -> Option<Vec<String>> {
+    let Ok((our_host, our_port)) = parse_url(our_url) else {
+        return None; // over_stream or unparsable: keep the connection we have
+    };
+    if endpoints.is_empty() || endpoints.iter().any(|e| e == "qi:ServiceDirectory") {
+        return None;
+    }
+    let tcp: Vec<(String, u16)> = endpoints
+        .iter()
+        .filter(|e| e.starts_with("tcp://"))
+        .filter_map(|e| parse_url(e).ok())
+        .collect();
+    if tcp.iter().any(|(_, p)| *p == our_port) {
+        return None;
+    }
+    let fmt = |h: &str, p: u16| {
+        if h.contains(':') {
+            format!("tcp://[{h}]:{p}")
+        } else {
+            format!("tcp://{h}:{p}")
+        }
+    };
+    let we_are_local = is_loopback_host(&our_host);
+    let mut out: Vec<String> = tcp
+        .iter()
+        .filter(|(h, _)| !is_loopback_host(h))
+        .map(|(h, p)| fmt(h, *p))
+        .collect();
+    for (h, p) in tcp.iter().filter(|(h, _)| is_loopback_host(h)) {
+        let url = if we_are_local {
+            fmt(h, *p)
+        } else {
+            fmt(&our_host, *p)
+        };
+        if !out.contains(&url) {
+            out.push(url);
+        }
+    }
+    if we_are_local {
+        // On the same machine, loopback first.
+        out.sort_by_key(|u| !u.contains("127.0.0.1") && !u.contains("localhost"));
+    }
+    Some(out)
+}
+
 /// The text of an Error message body (a dynamic holding a string; anything
 /// else is rendered).
 pub fn error_text(payload: &[u8], codec: &CodecOptions) -> String {
@@ -591,6 +713,9 @@ pub fn error_text(payload: &[u8], codec: &CodecOptions) -> String {
 /// more from callers (backpressure instead of unbounded buffering).
 const MAX_WRITE_BACKLOG: usize = 1 << 20;
 
+/// Minimum free buffer space offered to each socket read.
+const READ_CHUNK: usize = 16 * 1024;
+
 async fn drive<S>(
     io: S,
     mut rx: mpsc::UnboundedReceiver<Vec<u8>>,
@@ -605,6 +730,12 @@ async fn drive<S>(
     let mut wpos = 0usize;
     let mut reply_buf: Vec<u8> = Vec::new();
     let reason = loop {
+        // Read in chunks of at least READ_CHUNK bytes (BytesMut would
+        // otherwise grow in 64-byte steps once its capacity is used up).
+        let buf = decoder.buffer_mut();
+        if buf.capacity() - buf.len() < READ_CHUNK {
+            buf.reserve(READ_CHUNK);
+        }
         tokio::select! {
             biased;
             n = rd.read_buf(decoder.buffer_mut()) => {
@@ -899,5 +1030,44 @@ impl RemoteObject {
         let v = value::decode_from(&method.ret, &mut r, &codec)?;
         r.finish()?;
         Ok(v)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v(xs: &[&str]) -> Vec<String> {
+        xs.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn endpoint_choice() {
+        // libqi 4 capture: relative SD endpoint → reuse.
+        let cap = v(&["qi:ServiceDirectory", "qi:ALMemory", "tcp://127.0.0.1:9559"]);
+        assert_eq!(choose_endpoints("tcp://127.0.0.1:9559", &cap), None);
+        // NAOqi 2.8 style: same port → reuse even with another host name.
+        let nao = v(&["tcp://127.0.0.1:9559", "tcp://192.168.1.12:9559"]);
+        assert_eq!(choose_endpoints("tcp://nao.local:9559", &nao), None);
+        // Another process on the robot: connect to its port, via our host name.
+        let other = v(&[
+            "qi:ALMemory",
+            "tcp://127.0.0.1:33399",
+            "tcp://192.168.1.12:33399",
+        ]);
+        assert_eq!(
+            choose_endpoints("tcp://nao.local:9559", &other),
+            Some(v(&["tcp://192.168.1.12:33399", "tcp://nao.local:33399"]))
+        );
+        // Local peer: loopback as listed.
+        assert_eq!(
+            choose_endpoints(
+                "tcp://127.0.0.1:9000",
+                &v(&["qi:ALMemory", "tcp://127.0.0.1:33399"])
+            ),
+            Some(v(&["tcp://127.0.0.1:33399"]))
+        );
+        // In-memory stream: always reuse.
+        assert_eq!(choose_endpoints("stream", &other), None);
     }
 }

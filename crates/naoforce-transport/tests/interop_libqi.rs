@@ -31,6 +31,10 @@ fn peer_script() -> PathBuf {
 }
 
 fn spawn_peer() -> Option<Peer> {
+    spawn_peer_with(&[])
+}
+
+fn spawn_peer_with(extra: &[&str]) -> Option<Peer> {
     let Some(py) = std::env::var_os("NAOFORCE_QI_PYTHON") else {
         if std::env::var("NAOFORCE_REQUIRE_QI").as_deref() == Ok("1") {
             panic!("NAOFORCE_REQUIRE_QI=1 but NAOFORCE_QI_PYTHON is not set");
@@ -43,6 +47,7 @@ fn spawn_peer() -> Option<Peer> {
     let mut child = Command::new(&py)
         .arg(peer_script())
         .args(["--max-seconds", "90"])
+        .args(extra)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -333,5 +338,37 @@ fn libqi_peer_killed_fails_the_next_call_promptly() {
             "{r:?}"
         );
         assert!(t0.elapsed() < Duration::from_secs(2));
+    });
+}
+
+#[test]
+fn libqi_service_in_another_session_is_reached_on_its_own_endpoint() {
+    // ALMemory hosted by a second libqi session with its own port, registered
+    // with the first one's ServiceDirectory (like a service in another NAOqi
+    // process): calls over the ServiceDirectory socket would be refused, so
+    // the client must connect to the endpoint the ServiceInfo lists.
+    let Some(peer) = spawn_peer_with(&["--separate-session"]) else {
+        return;
+    };
+    run(async {
+        let client = Client::connect(&peer.url, opts()).await.expect("connect");
+        let mem = AlMemory::new(&client).await.expect("ALMemory");
+        assert_ne!(
+            mem.object().client().url(),
+            peer.url,
+            "expected a second connection"
+        );
+        assert!(mem.object().client().url().starts_with("tcp://127.0.0.1:"));
+        assert_eq!(
+            mem.get_data("RobotConfig/Body/Type")
+                .await
+                .unwrap()
+                .as_str(),
+            Some("nao")
+        );
+        let keys = [joint_key("HeadYaw"), "Naoforce/Test/Missing".to_string()];
+        let got = mem.get_list_data(&keys).await.unwrap();
+        assert_eq!(got[0].as_ref().and_then(Value::as_f64), Some(-0.5));
+        assert_eq!(got[1], None);
     });
 }
