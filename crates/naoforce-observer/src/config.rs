@@ -446,8 +446,9 @@ pub struct GaitConfig {
     /// the support switches) — cancels the periodic model residual of the gait — instead of
     /// only low-passing it.
     pub walking_cycle_average: bool,
-    /// Time the cutoff takes to move (geometrically) from one mode's value to the other's, s;
-    /// 0 switches at once. The filter state is kept, so the hand-over makes no jump.
+    /// Time the cutoff takes to rise (geometrically) from the walking to the standing value, s;
+    /// towards walking it drops at once; 0 switches at once both ways. The filter state is
+    /// kept, so the hand-over makes no jump.
     pub transition_s: f64,
 }
 

@@ -652,8 +652,15 @@ impl Observer {
         };
         let prev_log_cutoff = self.log_cutoff;
         if cfg.gait.transition_s > 0.0 {
+            // Towards walking the cutoff drops at once (the filter state is kept, so the output
+            // does not jump; a fast filter would follow the first steps' residual); back to
+            // standing it rises over `transition_s`.
             let max_step = c.span * dt / cfg.gait.transition_s;
-            self.log_cutoff += (target - self.log_cutoff).clamp(-max_step, max_step);
+            if target < self.log_cutoff {
+                self.log_cutoff = target;
+            } else {
+                self.log_cutoff += (target - self.log_cutoff).min(max_step);
+            }
         } else {
             self.log_cutoff = target;
         }
