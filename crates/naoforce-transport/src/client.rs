@@ -556,7 +556,7 @@ impl Client {
         let start = begin_message(&mut buf, &Header::new(id, MessageType::Call, address));
         body(&mut buf)?;
         finish_message(&mut buf, start)?;
-        self.send_and_wait(id, buf, what).await
+        self.send_and_wait(id, address, buf, what).await
     }
 
     /// Sends a pre-encoded Call body (the per-call fast path: no re-encoding).
@@ -582,9 +582,35 @@ impl Client {
         }
     }
 
+    /// Tells the callee to give up on call `id` (only when both ends have
+    /// RemoteCancelableCalls): a Cancel message with a fresh id, the call's
+    /// service and object, action 0, body = the call id (`I`).
+    fn send_cancel(&self, id: u32, address: Address) {
+        let shared = {
+            let remote = lock(&self.inner.shared.remote_caps);
+            self.inner
+                .opts
+                .capabilities
+                .shared(&remote, capabilities::REMOTE_CANCELABLE_CALLS)
+        };
+        if !shared {
+            return;
+        }
+        let header = Header::new(
+            self.alloc_id(),
+            MessageType::Cancel,
+            Address::new(address.service, address.object, 0),
+        );
+        let mut buf = Vec::with_capacity(32);
+        if crate::frame::encode_message(&mut buf, &header, &id.to_le_bytes()).is_ok() {
+            let _ = self.inner.tx.send(buf);
+        }
+    }
+
     async fn send_and_wait(
         &self,
         id: u32,
+        address: Address,
         buf: Vec<u8>,
         what: &str,
     ) -> Result<Message, TransportError> {
@@ -619,6 +645,7 @@ impl Client {
             }
             Err(_) => {
                 lock(&self.inner.shared.pending).calls.remove(&id);
+                self.send_cancel(id, address);
                 return Err(TransportError::Timeout {
                     what: what.to_string(),
                     after: timeout,

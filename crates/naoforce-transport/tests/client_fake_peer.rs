@@ -284,7 +284,13 @@ fn call_timeout_then_dropped_connection_fails_pending_calls_promptly() {
             peer.handshake().await;
             peer.serve_lookup().await;
             // Swallow calls without answering; close when told.
-            let _first = peer.next().await;
+            let first = peer.next().await.unwrap();
+            // After the client's timeout: a Cancel naming that call.
+            let cancel = peer.next().await.unwrap();
+            assert_eq!(cancel.header.ty, MessageType::Cancel);
+            assert_eq!(cancel.header.address, Address::new(7, 1, 0));
+            assert_eq!(&cancel.payload[..], &first.header.id.to_le_bytes()[..]);
+            assert_ne!(cancel.header.id, first.header.id);
             let _ = drop_rx.await;
             let _second = peer.next().await;
             drop(peer);
