@@ -4,6 +4,7 @@
 # SECONDS (default 60) at the configured 16.7 ms period. Release build.
 #
 #   tests/peers/bench_daemon.sh [SECONDS]
+#   NAOFORCE_BENCH_PREFIX="chrt -f 20" tests/peers/bench_daemon.sh 60   # real-time priority
 #
 # Prints the figures and checks the targets: tick period mean/std, p99 lateness (< 2 ms),
 # missed ticks (0), CPU share of one core (< 2 %, utime+stime from /proc/PID/stat over the
@@ -16,7 +17,8 @@ secs=${1:-60}
 cargo build --release -p naoforce --locked --quiet
 bin=target/release/naoforce
 session=tests/data/sim/stand_pull_back_2N_60hz.csv
-tmp=$(mktemp -d "${TMPDIR:-/tmp}/naoforce-bench-daemon.XXXXXX")
+mkdir -p target
+tmp=$(mktemp -d "$PWD/target/bench-daemon.XXXXXX")
 rpid=""
 spid=""
 cleanup() {
@@ -26,7 +28,8 @@ cleanup() {
 }
 trap cleanup EXIT
 
-"$bin" replay --recording "$session" --listen tcp://127.0.0.1:0 --loop >"$tmp/replay.out" 2>"$tmp/replay.err" &
+# shellcheck disable=SC2086
+${NAOFORCE_BENCH_PREFIX:-} "$bin" replay --recording "$session" --listen tcp://127.0.0.1:0 --loop >"$tmp/replay.out" 2>"$tmp/replay.err" &
 rpid=$!
 url=""
 for _ in $(seq 1 200); do
@@ -36,7 +39,11 @@ for _ in $(seq 1 200); do
 done
 [ -n "$url" ] || { echo "replay did not start:"; cat "$tmp/replay.err"; exit 2; }
 
-"$bin" run --config nao-v5 --url "$url" --duration "$secs" --ndjson 127.0.0.1:0 \
+# NAOFORCE_BENCH_PREFIX runs the daemon and the replay server under a wrapper, e.g.
+# "chrt -f 20" (real-time priority, needs CAP_SYS_NICE), to see what the loop does when the
+# scheduler of a busy machine lets it.
+# shellcheck disable=SC2086
+${NAOFORCE_BENCH_PREFIX:-} "$bin" run --config nao-v5 --url "$url" --duration "$secs" --ndjson 127.0.0.1:0 \
   >"$tmp/run.out" 2>"$tmp/run.err" &
 dpid=$!
 addr=""

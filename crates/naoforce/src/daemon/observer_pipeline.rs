@@ -66,7 +66,12 @@ impl Pipeline for ObserverPipeline {
             .collect()
     }
 
-    fn step(&mut self, time_s: f64, values: &[Option<f64>]) -> Result<StepOutput, String> {
+    fn step(
+        &mut self,
+        time_s: f64,
+        values: &[Option<f64>],
+        want_row: bool,
+    ) -> Result<StepOutput, String> {
         self.layout
             .fill_sample(time_s, values, &mut self.sample)
             .map_err(|e| e.to_string())?;
@@ -79,7 +84,11 @@ impl Pipeline for ObserverPipeline {
             force_y_n: est.force_y_n,
             support: support_label(est.support).to_string(),
             walking: est.gait_mode == GaitMode::Walking,
-            csv_row: est.csv_fields(),
+            csv_row: if want_row {
+                est.csv_fields()
+            } else {
+                String::new()
+            },
         })
     }
 
@@ -118,7 +127,7 @@ mod tests {
         for row in 0..rec.len() {
             values.clear();
             values.extend(cols.iter().map(|c| c.and_then(|c| rec.value(row, c))));
-            let out = p.step(rec.time_s(row).unwrap(), &values).unwrap();
+            let out = p.step(rec.time_s(row).unwrap(), &values, true).unwrap();
             assert_eq!(out.csv_row.split(',').count(), Estimate::CSV_COLUMNS);
             last = Some(out);
         }
@@ -140,7 +149,7 @@ mod tests {
             RobotModel::from_urdf_str(naoforce_kinematics::bundled::NAO_V5_URDF, "nao-v5").unwrap();
         let mut p = ObserverPipeline::new(&ObserverConfig::default(), model).unwrap();
         let values = vec![None; p.input_keys().len()];
-        let e = p.step(0.0, &values).unwrap_err();
+        let e = p.step(0.0, &values, false).unwrap_err();
         assert!(e.contains("FSR"), "{e}");
     }
 }

@@ -29,8 +29,15 @@ pub trait Pipeline: Send {
     fn input_keys(&self) -> &[String];
     /// Header of the estimate CSV (also the keys of the NDJSON `estimate` object).
     fn csv_columns(&self) -> Vec<String>;
-    /// One observer step; an error (e.g. a missing key) skips the tick.
-    fn step(&mut self, time_s: f64, values: &[Option<f64>]) -> Result<StepOutput, String>;
+    /// One observer step; an error (e.g. a missing key) skips the tick. The CSV row is
+    /// formatted only when `want_row` (a CSV sink or an NDJSON subscriber needs it); else
+    /// `csv_row` is left empty.
+    fn step(
+        &mut self,
+        time_s: f64,
+        values: &[Option<f64>],
+        want_row: bool,
+    ) -> Result<StepOutput, String>;
     /// Forget the state (re-tare), e.g. after the robot was away for long.
     fn reset(&mut self);
 }
@@ -411,7 +418,12 @@ pub async fn run_daemon<C: Connector, P: Pipeline>(
                     health.on_stale();
                     continue;
                 };
-                match pipeline.step(time_s, inputs) {
+                let want_row = sinks.csv.is_some()
+                    || sinks
+                        .ndjson
+                        .as_ref()
+                        .is_some_and(|b| b.subscriber_count() > 0);
+                match pipeline.step(time_s, inputs, want_row) {
                     Ok(out) => {
                         health.on_estimate();
                         let rec = TickRecord {
@@ -647,7 +659,12 @@ mod tests {
         fn csv_columns(&self) -> Vec<String> {
             vec!["time_s".into(), "force_x_n".into()]
         }
-        fn step(&mut self, time_s: f64, values: &[Option<f64>]) -> Result<StepOutput, String> {
+        fn step(
+            &mut self,
+            time_s: f64,
+            values: &[Option<f64>],
+            _want_row: bool,
+        ) -> Result<StepOutput, String> {
             let x = values
                 .first()
                 .copied()
