@@ -334,16 +334,16 @@ mod tests {
     #[test]
     fn bias_noise_and_false_detections_are_counted() {
         let truth = series(600, 60.0, |t| (if t >= 5.0 { 2.0 } else { 0.0 }, 0.0));
-        // 10 % low, and a 0.8 N blip for 6 samples before the force.
+        // 10.5 % low, and a 0.8 N blip for 6 samples before the force.
         let est = series(600, 60.0, |t| {
             let blip = if (1.0..1.1).contains(&t) { 0.8 } else { 0.0 };
-            (if t >= 5.0 { 1.8 } else { blip }, 0.0)
+            (if t >= 5.0 { 1.79 } else { blip }, 0.0)
         });
         let s = score(&est, &truth);
         let a = &s.axes[0];
-        assert!((a.steady_error_pct.unwrap() + 10.0).abs() < 1e-9);
+        assert!((a.steady_error_pct.unwrap() + 10.5).abs() < 1e-9);
         assert_eq!(a.settle_20_s, Some(0.0));
-        // Exactly −10 % is not inside ±10 %: never settles to that band.
+        // −10.5 % is outside ±10 %: never settles to that band.
         assert_eq!(a.settle_10_s, None);
         assert_eq!(s.false_detections_before_onset, 6);
         assert!((s.max_abs_before_onset_n - 0.8).abs() < 1e-12);
