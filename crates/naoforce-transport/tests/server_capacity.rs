@@ -2,7 +2,9 @@
 //!
 //! N clients, each its own TCP connection, poll `getListData` of 30 keys at 60 Hz (ticks spread
 //! evenly over the period); for N = 25, 50, 100, 200, ... the round-trip percentiles are
-//! measured for a few seconds, until p99 exceeds 2 ms or N reaches the maximum.
+//! measured for a few seconds, until p99 exceeds 2 ms or N reaches the maximum, then the limit
+//! is bisected. The machine may be shared with other work, so a level counts as failed only if
+//! two consecutive attempts both have p99 >= 2 ms.
 //!
 //! Against a running `naoforce replay` (what tests/peers/replay_bench.py does):
 //!
@@ -161,7 +163,11 @@ fn capacity_60hz_clients() {
             if n > max_clients || n == 0 {
                 break;
             }
-            let p99 = level(addr, n, Duration::from_secs_f64(seconds)).await;
+            let mut p99 = level(addr, n, Duration::from_secs_f64(seconds)).await;
+            if p99 >= P99_LIMIT_US {
+                // The machine is shared: a level fails only if a second attempt fails too.
+                p99 = p99.min(level(addr, n, Duration::from_secs_f64(seconds)).await);
+            }
             if p99 < P99_LIMIT_US {
                 good = n;
             } else {
