@@ -48,14 +48,15 @@ fn demo_runs_end_to_end_and_writes_its_outputs() {
         .lines()
         .find(|l| l.starts_with("estimated force"))
         .unwrap_or_else(|| panic!("no estimate line: {stdout}"));
-    // the session pulls with -2 N in x: the printed settled estimate is within 20 %
+    // the bundled session pulls with 3 N backwards from t = 2 s; after 6 s of session (4 s at
+    // 1.5x) the printed settled estimate is within 20 %
     let fx: f64 = est_line
         .split("Fx")
         .nth(1)
         .and_then(|s| s.split_whitespace().next())
         .and_then(|s| s.parse().ok())
         .unwrap_or_else(|| panic!("cannot parse {est_line}"));
-    assert!((fx + 2.0).abs() <= 0.4, "{est_line}");
+    assert!((fx + 3.0).abs() <= 0.6, "{est_line}");
     assert!(stdout.contains("read back from ALMemory"), "{stdout}");
     let csv = std::fs::read_to_string(out_dir.join("estimate.csv")).unwrap();
     assert!(csv.starts_with(naoforce_observer::Estimate::CSV_HEADER));

@@ -24,12 +24,14 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// The bundled session: a NAO V5 standing, pulled backwards with 2 N from t = 1 s.
-const SESSION_CSV: &str = include_str!("../../../../tests/data/sim/stand_pull_back_2N_60hz.csv");
-const SESSION_NAME: &str = "stand_pull_back_2N_60hz.csv";
+/// The bundled session (crates/naoforce/data/regenerate.sh, the project's scenario generator):
+/// a NAO V5 standing still, pulled backwards with 3 N from t = 2 s, 12 s at 60 Hz.
+const SESSION_CSV: &str = include_str!("../../data/demo-session.csv");
+const SESSION_NAME: &str = "demo-session.csv";
+/// What the session does, for the messages and the plot.
+const SESSION_STORY: &str = "a NAO V5 standing, pulled backwards with 3 N from t = 2 s";
 /// Its ground truth (`fext_x_N`, `fext_y_N` columns).
-const TRUTH_CSV: &str =
-    include_str!("../../../../tests/data/sim/stand_pull_back_2N_60hz.truth.csv");
+const TRUTH_CSV: &str = include_str!("../../data/demo-session.truth.csv");
 /// The configuration the session was made for.
 const SESSION_CONFIG: &str = "nao-v5";
 
@@ -111,8 +113,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let session_s = recording.duration_s();
     let duration = match args.duration.as_deref() {
         Some(d) => super::run::parse_duration_arg(d)?,
-        // the whole session; past its end the replay holds the last row (stale samples)
-        None => Duration::from_secs_f64(session_s / args.speed),
+        // the whole session but its last 0.3 s (the daemon starts a little after the replay
+        // clock; past the end the replay would hold the last row)
+        None => Duration::from_secs_f64((session_s / args.speed - 0.3).max(0.5)),
     };
     let truth = truth()?;
     std::fs::create_dir_all(&args.out)
@@ -161,8 +164,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         });
         eprintln!(
-            "naoforce demo: replaying {SESSION_NAME} ({session_s:.1} s, a NAO V5 pulled \
-             backwards with 2 N from t = 1 s) on {url} at {}x",
+            "naoforce demo: replaying {SESSION_NAME} ({session_s:.1} s, {SESSION_STORY}) on {url} \
+             at {}x",
             args.speed
         );
 
@@ -232,7 +235,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let svg = super::estimate::plot_svg(
         &estimates,
         Some(&truth),
-        "naoforce demo: NAO V5 standing, 2 N pull backwards from t = 1 s",
+        &format!("naoforce demo: {SESSION_STORY}"),
     );
     std::fs::write(&plot_path, svg)
         .with_context(|| format!("failed to write {}", plot_path.display()))?;
@@ -273,6 +276,6 @@ mod tests {
         let rec = Recording::read(SESSION_CSV.as_bytes(), SESSION_NAME).unwrap();
         assert!(rec.duration_s() > 3.0);
         let t = truth().unwrap();
-        assert!((t.x_n.last().unwrap() + 2.0).abs() < 1e-9);
+        assert!((t.x_n.last().unwrap() + 3.0).abs() < 1e-9);
     }
 }
