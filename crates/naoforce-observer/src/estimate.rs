@@ -185,44 +185,63 @@ zmp_diff_filtered_x_m,zmp_diff_filtered_y_m,lever_m,mass_kg,flags";
 
     /// Append this estimate as one CSV row (no newline) to `out`.
     pub fn write_csv_fields(&self, out: &mut String) {
-        // Writing into a String cannot fail.
+        // A value that is not a number (e.g. a foot's CoP without contact) is an empty cell,
+        // as in the recording format. Writing into a String cannot fail.
+        fn num(out: &mut String, v: f64, prec: usize) {
+            if v.is_finite() {
+                let _ = write!(out, "{v:.prec$}");
+            }
+        }
+        let floats: [(f64, usize); 4] = [
+            (self.time_s, 5),
+            (self.force_x_n, 4),
+            (self.force_y_n, 4),
+            (self.force_raw_x_n, 4),
+        ];
+        for (i, (v, p)) in floats.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            num(out, *v, *p);
+        }
+        out.push(',');
+        num(out, self.force_raw_y_n, 4);
         let _ = write!(
             out,
-            "{:.5},{:.4},{:.4},{:.4},{:.4},{},{},{},{:.4},{:.3},{:.3},\
-{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},\
-{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.5},{:.4},{}",
-            self.time_s,
-            self.force_x_n,
-            self.force_y_n,
-            self.force_raw_x_n,
-            self.force_raw_y_n,
+            ",{},{},{},",
             self.support.code(),
             self.support_foot.code(),
-            self.gait_mode.code(),
-            self.cutoff_hz,
-            self.left_total_n,
-            self.right_total_n,
-            self.left_cop_x_m,
-            self.left_cop_y_m,
-            self.right_cop_x_m,
-            self.right_cop_y_m,
-            self.zmp_measured_x_m,
-            self.zmp_measured_y_m,
-            self.com_x_m,
-            self.com_y_m,
-            self.com_z_m,
-            self.acc_x_m_s2,
-            self.acc_y_m_s2,
-            self.zmp_model_x_m,
-            self.zmp_model_y_m,
-            self.zmp_diff_x_m,
-            self.zmp_diff_y_m,
-            self.zmp_diff_filtered_x_m,
-            self.zmp_diff_filtered_y_m,
-            self.lever_m,
-            self.mass_kg,
-            self.flags.0,
+            self.gait_mode.code()
         );
+        let rest: [(f64, usize); 22] = [
+            (self.cutoff_hz, 4),
+            (self.left_total_n, 3),
+            (self.right_total_n, 3),
+            (self.left_cop_x_m, 6),
+            (self.left_cop_y_m, 6),
+            (self.right_cop_x_m, 6),
+            (self.right_cop_y_m, 6),
+            (self.zmp_measured_x_m, 6),
+            (self.zmp_measured_y_m, 6),
+            (self.com_x_m, 6),
+            (self.com_y_m, 6),
+            (self.com_z_m, 6),
+            (self.acc_x_m_s2, 4),
+            (self.acc_y_m_s2, 4),
+            (self.zmp_model_x_m, 6),
+            (self.zmp_model_y_m, 6),
+            (self.zmp_diff_x_m, 6),
+            (self.zmp_diff_y_m, 6),
+            (self.zmp_diff_filtered_x_m, 6),
+            (self.zmp_diff_filtered_y_m, 6),
+            (self.lever_m, 5),
+            (self.mass_kg, 4),
+        ];
+        for (v, p) in rest {
+            num(out, v, p);
+            out.push(',');
+        }
+        let _ = write!(out, "{}", self.flags.0);
     }
 
     /// This estimate as one CSV row (no newline).
@@ -252,6 +271,19 @@ mod tests {
         assert_eq!(row.split(',').count(), Estimate::CSV_COLUMNS);
         assert!(Estimate::CSV_HEADER.starts_with("time_s,force_x_n,force_y_n,"));
         assert!(row.starts_with("1.50000,-2.0000,0.0000,"), "{row}");
+        // Not-a-number values are empty cells.
+        let e = Estimate {
+            left_cop_x_m: f64::NAN,
+            ..Estimate::default()
+        };
+        let cells: Vec<String> = e.csv_fields().split(',').map(str::to_owned).collect();
+        assert_eq!(cells.len(), Estimate::CSV_COLUMNS);
+        let i = Estimate::CSV_HEADER
+            .split(',')
+            .position(|h| h == "left_cop_x_m")
+            .unwrap();
+        assert_eq!(cells[i], "");
+        assert_eq!(cells[i + 1], "0.000000");
     }
 
     #[test]
