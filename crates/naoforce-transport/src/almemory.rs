@@ -190,6 +190,25 @@ impl AlMemory {
             .map(|_| ())
     }
 
+    /// Subscribes to changes of `key` (ALMemory `subscriber(key)`, then its
+    /// `signal`): every `raiseEvent`/`insertData` of that key arrives on the
+    /// stream as a one-element tuple holding the value. Dropping the stream
+    /// unregisters and releases the subscriber object.
+    pub async fn subscribe(
+        &self,
+        key: &str,
+    ) -> Result<crate::client::SignalStream, TransportError> {
+        let sub = self.object.call("subscriber", &[Value::from(key)]).await?;
+        let Value::Object(obj) = sub else {
+            return Err(TransportError::Protocol(format!(
+                "subscriber returned a {} instead of an object",
+                sub.kind()
+            )));
+        };
+        let obj = RemoteObject::from_object_ref(self.object.client(), &obj)?;
+        Ok(obj.subscribe("signal").await?.release_object_on_drop())
+    }
+
     /// All key names (`getDataListName`).
     pub async fn get_data_list_name(&self) -> Result<Vec<String>, TransportError> {
         let v = self.object.call("getDataListName", &[]).await?;

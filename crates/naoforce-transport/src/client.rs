@@ -110,9 +110,13 @@ struct Pending {
     closed: Option<CloseReason>,
 }
 
+/// Receivers of Event messages, by (service, object, signal uid).
+type EventRoutes = HashMap<(u32, u32, u32), mpsc::UnboundedSender<Message>>;
+
 struct Shared {
     pending: Mutex<Pending>,
     remote_caps: Mutex<CapabilityMap>,
+    events: Mutex<EventRoutes>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -131,6 +135,8 @@ impl Shared {
         for (_, tx) in calls {
             let _ = tx.send(Err(reason.to_error()));
         }
+        // Dropping the senders ends every signal stream.
+        lock(&self.events).clear();
     }
 }
 
@@ -282,6 +288,7 @@ impl Client {
         let shared = Arc::new(Shared {
             pending: Mutex::new(Pending::default()),
             remote_caps: Mutex::new(CapabilityMap::default()),
+            events: Mutex::new(HashMap::new()),
         });
         tokio::spawn(drive(io, rx, shared.clone(), opts.max_body));
         let client = Client {
@@ -877,7 +884,19 @@ fn dispatch(msg: Message, shared: &Shared, replies: &mut Vec<u8>) {
                 let _ = finish_message(replies, start);
             }
         }
-        MessageType::Event | MessageType::Post => {
+        MessageType::Event => {
+            let key = (h.address.service, h.address.object, h.address.action);
+            let mut routes = lock(&shared.events);
+            match routes.get(&key) {
+                Some(tx) => {
+                    if tx.send(msg).is_err() {
+                        routes.remove(&key);
+                    }
+                }
+                None => tracing::trace!(address = %h.address, "event without subscriber"),
+            }
+        }
+        MessageType::Post => {
             tracing::trace!(address = %h.address, "ignoring {}", h.ty);
         }
         other => tracing::debug!(address = %h.address, "ignoring message of type {other}"),
@@ -933,6 +952,63 @@ impl RemoteObject {
             object,
             meta,
         }
+    }
+
+    /// A proxy for an object reference received in a reply (`o`), e.g. the
+    /// result of ALMemory `subscriber`. Dropping the last clone does not
+    /// release the remote object; [`SignalStream`] does that for subscribers.
+    pub fn from_object_ref(
+        client: &Client,
+        obj: &crate::value::ObjectRef,
+    ) -> Result<Self, TransportError> {
+        let meta = obj.meta_object.clone().ok_or_else(|| {
+            TransportError::Protocol("object reference without a metaObject".into())
+        })?;
+        Ok(Self::new(client.clone(), obj.service, obj.object, meta))
+    }
+
+    /// Subscribes to the signal `name` of this object: `registerEvent` with a
+    /// link id of our own (`(signal uid << 32) | n`, as libqi); every Event
+    /// then arrives on the returned stream. Dropping the stream sends
+    /// `unregisterEvent`.
+    pub async fn subscribe(&self, name: &str) -> Result<SignalStream, TransportError> {
+        let sig = self
+            .meta
+            .signal(name)
+            .ok_or_else(|| crate::meta::LookupError::NoSuchMethod(format!("signal {name}")))?;
+        let signature = Signature::parse(&sig.signature)?;
+        let uid = sig.uid;
+        let (tx, rx) = mpsc::unbounded_channel();
+        let key = (self.service, self.object, uid);
+        lock(&self.client.inner.shared.events).insert(key, tx);
+        let link = (u64::from(uid) << 32) | u64::from(self.client.alloc_id());
+        let args = Value::Tuple(vec![
+            Value::UInt32(self.service),
+            Value::UInt32(uid),
+            Value::UInt64(link),
+        ]);
+        let reg = Signature::parse("(IIL)")?;
+        let codec = self.client.codec();
+        let r = self
+            .client
+            .call_raw(
+                Address::new(self.service, self.object, ACTION_REGISTER_EVENT),
+                "registerEvent",
+                |out| value::encode(&reg, &args, out, &codec).map_err(Into::into),
+            )
+            .await;
+        if let Err(e) = r {
+            lock(&self.client.inner.shared.events).remove(&key);
+            return Err(e);
+        }
+        Ok(SignalStream {
+            object: self.clone(),
+            uid,
+            link,
+            signature,
+            rx,
+            release_object: false,
+        })
     }
 
     /// The metaObject the peer sent for this object.
@@ -1057,6 +1133,89 @@ impl RemoteObject {
         let v = value::decode_from(&method.ret, &mut r, &codec)?;
         r.finish()?;
         Ok(v)
+    }
+}
+
+/// Events of one subscribed signal ([`RemoteObject::subscribe`]).
+#[derive(Debug)]
+pub struct SignalStream {
+    object: RemoteObject,
+    uid: u32,
+    link: u64,
+    signature: Signature,
+    rx: mpsc::UnboundedReceiver<Message>,
+    release_object: bool,
+}
+
+impl SignalStream {
+    /// The next emission's arguments (the signal's parameters tuple, decoded
+    /// with its signature, or a dynamic when the Event has DynamicPayload).
+    /// `None` once the connection is gone.
+    pub async fn next(&mut self) -> Option<Result<Value, TransportError>> {
+        let msg = self.rx.recv().await?;
+        let codec = self.object.client.codec();
+        let sig = if msg
+            .header
+            .flags
+            .contains(crate::frame::Flags::DYNAMIC_PAYLOAD)
+        {
+            &Signature::Dynamic
+        } else {
+            &self.signature
+        };
+        Some(value::decode(sig, &msg.payload, &codec).map_err(Into::into))
+    }
+
+    /// Also release the remote object (Post `terminate`) on drop, for objects
+    /// created for this subscription (ALMemory `subscriber`).
+    pub fn release_object_on_drop(mut self) -> Self {
+        self.release_object = true;
+        self
+    }
+
+    /// The object the signal belongs to.
+    pub fn object(&self) -> &RemoteObject {
+        &self.object
+    }
+}
+
+impl Drop for SignalStream {
+    fn drop(&mut self) {
+        let client = &self.object.client;
+        let (svc, obj) = (self.object.service, self.object.object);
+        lock(&client.inner.shared.events).remove(&(svc, obj, self.uid));
+        if !client.is_connected() {
+            return;
+        }
+        // Fire and forget: unregisterEvent (its reply is dropped as unknown),
+        // then terminate as a Post, like libqi.
+        let mut buf = Vec::with_capacity(64);
+        let start = begin_message(
+            &mut buf,
+            &Header::new(
+                client.alloc_id(),
+                MessageType::Call,
+                Address::new(svc, obj, 1),
+            ),
+        );
+        buf.extend_from_slice(&svc.to_le_bytes());
+        buf.extend_from_slice(&self.uid.to_le_bytes());
+        buf.extend_from_slice(&self.link.to_le_bytes());
+        if finish_message(&mut buf, start).is_ok() {
+            if self.release_object {
+                let start = begin_message(
+                    &mut buf,
+                    &Header::new(
+                        client.alloc_id(),
+                        MessageType::Post,
+                        Address::new(svc, obj, 3),
+                    ),
+                );
+                buf.extend_from_slice(&svc.to_le_bytes());
+                let _ = finish_message(&mut buf, start);
+            }
+            let _ = client.inner.tx.send(buf);
+        }
     }
 }
 

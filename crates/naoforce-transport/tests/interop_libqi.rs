@@ -372,3 +372,58 @@ fn libqi_service_in_another_session_is_reached_on_its_own_endpoint() {
         assert_eq!(got[1], None);
     });
 }
+
+#[test]
+fn libqi_subscriber_signal_delivers_events() {
+    let Some(peer) = spawn_peer() else { return };
+    run(async {
+        let client = Client::connect(&peer.url, opts()).await.expect("connect");
+        let mem = AlMemory::new(&client).await.expect("ALMemory");
+        let mut events = mem.subscribe("Naoforce/Sub").await.expect("subscribe");
+        assert_ne!(events.object().object_id(), 1, "a run-time object");
+        mem.raise_event("Naoforce/Sub", Value::Int32(7))
+            .await
+            .unwrap();
+        mem.raise_event("Naoforce/Sub", Value::from("eight"))
+            .await
+            .unwrap();
+        mem.insert_data("Naoforce/Sub", Value::Double(0.5))
+            .await
+            .unwrap();
+        mem.insert_data("Naoforce/Other", Value::Double(1.5))
+            .await
+            .unwrap();
+        let mut got = Vec::new();
+        for _ in 0..3 {
+            let ev = tokio::time::timeout(Duration::from_secs(5), events.next())
+                .await
+                .expect("event within 5 s")
+                .expect("stream open")
+                .expect("decodes");
+            // The signal's parameters tuple `(m)`.
+            let args = ev.as_list().expect("tuple").to_vec();
+            assert_eq!(args.len(), 1);
+            got.push(args[0].clone());
+        }
+        // libqi emits signals asynchronously: the order of the events is not
+        // guaranteed, their content is.
+        assert!(got.iter().any(|v| v.as_i64() == Some(7)), "{got:?}");
+        assert!(got.iter().any(|v| v.as_str() == Some("eight")), "{got:?}");
+        assert!(got.iter().any(|v| v.as_f64() == Some(0.5)), "{got:?}");
+        // Nothing for the other key.
+        assert!(
+            tokio::time::timeout(Duration::from_millis(200), events.next())
+                .await
+                .is_err()
+        );
+        drop(events);
+        // After unsubscribing the connection keeps working.
+        mem.raise_event("Naoforce/Sub", Value::Int32(9))
+            .await
+            .unwrap();
+        assert_eq!(
+            mem.get_data("Naoforce/Sub").await.unwrap().as_i64(),
+            Some(9)
+        );
+    });
+}
