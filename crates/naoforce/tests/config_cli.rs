@@ -322,3 +322,21 @@ fn docs_defaults_match_the_built_in_values() {
     }
     assert!(checked > 30, "only {checked} defaults checked");
 }
+
+#[test]
+fn paper_layer_is_the_paper_preset() {
+    let t = merged(&naoforce(&[
+        "check-config",
+        repo_file("config/paper-nao-v5.toml").to_str().unwrap(),
+    ]));
+    let observer: naoforce_observer::ObserverConfig = t["observer"].clone().try_into().unwrap();
+    let base = merged(&naoforce(&["check-config", "nao-v5"]));
+    let mut expected = naoforce_observer::ObserverConfig::paper();
+    // The preset keeps the IMU signs of the robot; the layer inherits them from nao-v5.
+    expected.imu = base["observer"]
+        .clone()
+        .try_into::<naoforce_observer::ObserverConfig>()
+        .unwrap()
+        .imu;
+    assert_eq!(observer, expected);
+}
