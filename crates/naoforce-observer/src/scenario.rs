@@ -1415,6 +1415,40 @@ mod tests {
     }
 
     #[test]
+    fn imu_agrees_with_the_truth_motion() {
+        // Clean sway: the lateral specific force is the torso's lateral acceleration (plus the
+        // tiny tilt term), the gyro x is the rate of AngleX.
+        let mut cfg = ScenarioConfig::new(ScenarioKind::Sway);
+        cfg.noise = NoiseConfig::none();
+        cfg.noise.joint_step_rad = 0.0;
+        cfg.duration_s = 4.0;
+        let r = rows(&cfg);
+        let dt = 1.0 / 60.0;
+        let ty = col("torso_y_m");
+        let mut worst: f64 = 0.0;
+        let mut peak: f64 = 0.0;
+        for k in 120..r.len() - 1 {
+            let a = (r[k + 1].truth[ty] - 2.0 * r[k].truth[ty] + r[k - 1].truth[ty]) / (dt * dt);
+            // V5: raw AccelerometerY = +f_y; roll tilts gravity into y by −g·sin(roll).
+            let roll = r[k].sensors[SENSOR_IMU + 6];
+            let f_y = r[k].sensors[SENSOR_IMU + 1] + GRAVITY_M_S2 * roll.sin();
+            worst = worst.max((f_y - a).abs());
+            peak = peak.max(a.abs());
+            let rate =
+                (r[k + 1].sensors[SENSOR_IMU + 6] - r[k - 1].sensors[SENSOR_IMU + 6]) / (2.0 * dt);
+            assert!(
+                (r[k].sensors[SENSOR_IMU + 3] - rate).abs() < 0.01,
+                "gyro x at {k}"
+            );
+        }
+        assert!(peak > 0.4, "{peak}");
+        assert!(
+            worst < 0.1 * peak,
+            "accelerometer vs torso motion: {worst} of {peak}"
+        );
+    }
+
+    #[test]
     fn stepping_alternates_single_support_and_saturates_cells() {
         let mut cfg = ScenarioConfig::new(ScenarioKind::Stepping);
         cfg.duration_s = 8.0;

@@ -60,7 +60,7 @@ impl Progress {
     }
 
     fn tick(&mut self, done: usize) {
-        if !self.enabled || self.last.elapsed() < Duration::from_millis(100) {
+        if !self.enabled || done >= self.total || self.last.elapsed() < Duration::from_millis(100) {
             return;
         }
         self.last = Instant::now();
