@@ -387,12 +387,31 @@ fn run_estimates_the_pull_and_publishes_to_ndjson_csv_and_almemory() {
 #[test]
 fn libqi_sees_the_estimate_change_live_and_gets_the_threshold_event() {
     let Some(py) = qi_python() else { return };
-    let (_replay, url) = replay("tcp://127.0.0.1:0");
-    // the libqi client subscribes first (to the force event and to NaoForce/Force/X) ...
+    // A robot file with its own prefix and threshold: the [sinks] section is honoured.
+    let dir = tmpdir("libqi");
+    let cfg = dir.join("lab-nao.toml");
+    std::fs::write(
+        &cfg,
+        "extends = \"nao-v5\"\n\n[sinks.almemory]\nprefix = \"Lab/Force\"\n\
+         threshold_n = 1.5\nhysteresis_n = 0.5\n",
+    )
+    .unwrap();
+    // The bundled demo session (3 N backwards from t = 2 s) at 0.6x: the pull starts 3.3 s
+    // after the replay, well after the daemon's start-up tare.
+    let demo = repo().join("crates/naoforce/data/demo-session.csv");
+    let (_replay, url) = replay_at(&demo, "tcp://127.0.0.1:0", 0.6);
+    // the libqi client subscribes first (to the force event and to Lab/Force/Force/X) ...
     let mut watcher = KillOnDrop(
         Command::new(py)
             .arg(repo().join("tests/peers/run_readback.py"))
-            .args(["--url", &url, "--watch-seconds", "5"])
+            .args([
+                "--url",
+                &url,
+                "--prefix",
+                "Lab/Force",
+                "--watch-seconds",
+                "7",
+            ])
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -415,8 +434,21 @@ fn libqi_sees_the_estimate_change_live_and_gets_the_threshold_event() {
             }
         }
     }
-    // ... then the daemon runs through the pull (2 N at t = 1 s; the event threshold is 2 N)
-    let mut run = run_daemon(&url, 4.0, &["--ndjson", "off"]);
+    // ... then the daemon runs through the pull
+    let mut run = Proc::spawn(
+        "run",
+        &[
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--url",
+            &url,
+            "--duration",
+            "5.5",
+            "--ndjson",
+            "off",
+        ],
+    );
     assert!(
         run.wait(Duration::from_secs(30)).success(),
         "{}",
@@ -445,18 +477,22 @@ fn libqi_sees_the_estimate_change_live_and_gets_the_threshold_event() {
     let changes = v["changes_seen"].as_u64().unwrap_or(0);
     assert!(
         changes > 60,
-        "libqi saw {changes} updates of NaoForce/Force/X: {v}"
+        "libqi saw {changes} updates of Lab/Force/Force/X: {v}"
     );
     let events = v["events"].as_array().cloned().unwrap_or_default();
-    // every event the daemon raised reached the libqi subscriber, the first one being the rise
+    // the 3 N pull crossed the 1.5 N threshold: the event was raised with 1.0, and every event
+    // the daemon raised reached the libqi subscriber
+    assert!(raised >= 1, "no event raised: {v}");
     assert_eq!(events.len() as u64, raised, "daemon raised {raised}: {v}");
-    if raised > 0 {
-        assert_eq!(events[0].as_f64(), Some(1.0), "{v}");
-    }
+    assert_eq!(events[0].as_f64(), Some(1.0), "{v}");
+    assert_eq!(v["values"]["Lab/Force/Detected"], 1, "{v}");
+    let x = v["values"]["Lab/Force/Force/X"].as_f64().unwrap_or(0.0);
+    assert!((x + 3.0).abs() < 0.6, "Lab/Force/Force/X = {x}");
     assert!(
-        v["values"]["NaoForce/Tick"].as_i64().unwrap_or(0) > 60,
+        v["values"]["Lab/Force/Tick"].as_i64().unwrap_or(0) > 60,
         "{v}"
     );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -91,7 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .map(parse_duration_arg)
         .transpose()?;
     let sinks_cfg = apply_overrides(
-        sinks_section(&cfg),
+        cfg.sinks.clone(),
         args.csv.as_ref(),
         args.ndjson.as_deref(),
         args.no_write_back,
@@ -140,11 +140,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let _ = std::io::stdout().flush();
         Ok(ExitCode::SUCCESS)
     })
-}
-
-/// The `[sinks]` section of the loaded configuration.
-fn sinks_section(_cfg: &config::Config) -> SinksConfig {
-    SinksConfig::default()
 }
 
 #[cfg(test)]
