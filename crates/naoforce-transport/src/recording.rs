@@ -862,6 +862,49 @@ mod tests {
         }
     }
 
+    proptest::proptest! {
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..400)) {
+            let _ = Recording::read(&bytes[..], "fuzz");
+        }
+
+        #[test]
+        fn csv_like_noise_never_panics(text in "[#a-z_0-9.,eE+\\- \n\r]{0,300}") {
+            let input = format!("time_s,a,b\n{text}");
+            if let Ok(r) = Recording::read(input.as_bytes(), "fuzz") {
+                for row in 0..r.len() {
+                    proptest::prop_assert_eq!(r.row(row).map(<[f64]>::len), Some(2));
+                }
+                let _ = r.row_at_time(0.5);
+            }
+        }
+
+        #[test]
+        fn written_rows_read_back_bit_exact(
+            rows in proptest::collection::vec(
+                (0.0f64..1e6, proptest::collection::vec(proptest::option::of(-1e30f64..1e30), 3)),
+                0..20,
+            )
+        ) {
+            let keys = vec!["a".to_string(), "b".to_string(), "c".to_string()];
+            let mut w = RecordingWriter::new(Vec::new(), &[], &keys).unwrap();
+            let mut rows = rows;
+            rows.sort_by(|x, y| x.0.total_cmp(&y.0));
+            for (t, v) in &rows {
+                w.append(*t, v).unwrap();
+            }
+            let bytes = w.into_inner();
+            let r = Recording::read(&bytes[..], "prop").unwrap();
+            proptest::prop_assert_eq!(r.len(), rows.len());
+            for (i, (t, v)) in rows.iter().enumerate() {
+                proptest::prop_assert_eq!(r.time_s(i).map(f64::to_bits), Some(t.to_bits()));
+                for (c, x) in v.iter().enumerate() {
+                    proptest::prop_assert_eq!(r.value(i, c).map(f64::to_bits), x.map(f64::to_bits));
+                }
+            }
+        }
+    }
+
     #[test]
     fn new_builds_in_memory_and_validates() {
         let r = Recording::new(
