@@ -287,8 +287,13 @@ impl Shared {
                     flags,
                 };
                 if tx.try_send(ev).is_err() {
-                    self.stats.events_dropped.fetch_add(1, Ordering::Relaxed);
-                    tracing::debug!(conn = link.conn, "event queue full: event dropped");
+                    let n = self.stats.events_dropped.fetch_add(1, Ordering::Relaxed) + 1;
+                    if n.is_power_of_two() {
+                        tracing::warn!(
+                            conn = link.conn,
+                            "a client does not read its events fast enough: {n} events dropped so far"
+                        );
+                    }
                 }
             }
         }
