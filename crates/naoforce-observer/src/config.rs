@@ -135,6 +135,12 @@ pub struct ObserverConfig {
     pub gravity_m_s2: f64,
     /// Output deadband: |F| below this is reported as 0, N.
     pub deadband_n: f64,
+    /// Decide with the magnitude `|(F_x, F_y)|` whether a force is reported (true), instead of
+    /// each axis alone: a small diagonal pull (e.g. 0.42 N per axis, 0.59 N in all) is then not
+    /// cut, and the deadband agrees with the `|F| > 0.5 N` detection criterion (see
+    /// `pipeline::deadband_radial`). (Not printed by `check-config` while at its default.)
+    #[serde(skip_serializing_if = "is_true")]
+    pub deadband_radial: bool,
     /// Sample period assumed when consecutive sample times are unusable, s.
     pub nominal_period_s: f64,
     /// Model of the robot (CoM, mass, heights).
@@ -161,6 +167,7 @@ impl Default for ObserverConfig {
             estimator: EstimatorKind::LowPass,
             gravity_m_s2: 9.81,
             deadband_n: 0.5,
+            deadband_radial: true,
             nominal_period_s: 1.0 / 60.0,
             model: ModelConfig::default(),
             support: SupportConfig::default(),
@@ -253,6 +260,7 @@ impl ObserverConfig {
         pos("gait.walking_cutoff_hz", self.gait.walking_cutoff_hz)?;
         pos("gait.window_s", self.gait.window_s)?;
         nonneg("gait.transition_s", self.gait.transition_s)?;
+        nonneg("gait.onset_confirm_s", self.gait.onset_confirm_s)?;
         pos(
             "gait.standing_steady_cutoff_hz",
             self.gait.standing_steady_cutoff_hz,
@@ -450,6 +458,27 @@ pub struct GaitConfig {
     /// towards walking it drops at once; 0 switches at once both ways. The filter state is
     /// kept, so the hand-over makes no jump.
     pub transition_s: f64,
+    /// Gait-onset hold (mode `"auto"` only): at a support switch while standing, the output is
+    /// held for `onset_confirm_s`; if the lateral load shift is explained by the CoM's own
+    /// motion (model ZMP moving with the measured one: a step starts, not a push), the hold
+    /// goes on until the gait-cycle average has taken over (or `window_s` without walking), then
+    /// hands over without a jump. (Not printed by `check-config` while at its default.)
+    #[serde(skip_serializing_if = "is_true")]
+    pub onset_hold: bool,
+    /// Time the onset hold watches the load shift before deciding gait vs. push, s.
+    #[serde(skip_serializing_if = "is_default_onset_confirm")]
+    pub onset_confirm_s: f64,
+}
+
+/// Default of [`GaitConfig::onset_confirm_s`], s.
+pub const DEFAULT_ONSET_CONFIRM_S: f64 = 0.2;
+
+fn is_true(v: &bool) -> bool {
+    *v
+}
+
+fn is_default_onset_confirm(v: &f64) -> bool {
+    *v == DEFAULT_ONSET_CONFIRM_S
 }
 
 impl Default for GaitConfig {
@@ -466,6 +495,8 @@ impl Default for GaitConfig {
             release_threshold_n: 0.1,
             walking_cycle_average: true,
             transition_s: 0.5,
+            onset_hold: true,
+            onset_confirm_s: DEFAULT_ONSET_CONFIRM_S,
         }
     }
 }

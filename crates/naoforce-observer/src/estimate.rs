@@ -93,6 +93,9 @@ impl QualityFlags {
     pub const COP_OUTSIDE: u32 = 1 << 6;
     /// The tare offset hit `tare.max_offset_n` (a real force at start-up?).
     pub const TARE_CLAMPED: u32 = 1 << 7;
+    /// Gait onset: the output holds the pre-gait estimate (or hands over from it) until the
+    /// gait-cycle average has taken over (`gait.onset_hold`).
+    pub const GAIT_ONSET: u32 = 1 << 8;
 
     /// Whether `bit` is set.
     pub fn has(self, bit: u32) -> bool {

@@ -21,8 +21,8 @@ use crate::config::{
 use crate::estimate::{Estimate, GaitMode, QualityFlags, SupportFoot, SupportState};
 use crate::lipm_kalman::{LipmKalmanAxis, LipmNoise};
 use crate::pipeline::{
-    CycleAverage, LowPass, SchmittTrigger, TwoSpeedLowPass, combine_cop, deadband, foot_cop,
-    force_from_zmp_difference, imu_acceleration, mat_vec, model_zmp, torso_tilt,
+    CycleAverage, LowPass, SchmittTrigger, TwoSpeedLowPass, combine_cop, deadband, deadband_radial,
+    foot_cop, force_from_zmp_difference, imu_acceleration, mat_vec, model_zmp, torso_tilt,
 };
 
 /// Kilograms (NAOqi FSR unit) to newtons: the standard gravity NAOqi uses.
@@ -119,6 +119,48 @@ impl GaitDetector {
         self.walking
     }
 }
+
+/// Phase of the gait-onset hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+enum OnsetPhase {
+    #[default]
+    Idle,
+    /// Output held; watching whether the load shift follows the CoM (gait) or not (push).
+    Confirming,
+    /// Gait onset confirmed: output held until the cycle average takes over.
+    Holding,
+    /// Handing over from the held value to the live estimate.
+    Releasing,
+}
+
+/// Gait-onset hold state: the first support switch of a gait comes with a CoM excursion the
+/// LIPM residual of the first steps follows, before the cycle average (which cancels it) has a
+/// full cycle; a push also shifts the load but leaves the CoM (model ZMP) where it was.
+#[derive(Debug, Clone, Copy, Default)]
+struct GaitOnset {
+    phase: OnsetPhase,
+    start_s: f64,
+    /// Output (before tare) held, m.
+    held_m: [f64; 2],
+    /// Sums over the confirmation window of the lateral measured and model ZMP displacement
+    /// from their values before the switch, m.
+    sum_measured: f64,
+    sum_model: f64,
+    /// Lateral measured / model ZMP before the switch (slow mean while idle), m.
+    ref_measured: f64,
+    ref_model: f64,
+    have_ref: bool,
+    confirm_n: u32,
+    release: f64,
+}
+
+/// The model ZMP must explain at least this share of the measured lateral load shift for a
+/// support switch to count as a gait onset (0.5: more CoM motion than push).
+const ONSET_MODEL_SHARE: f64 = 0.5;
+/// Samples after which a load shift the CoM does not explain is released as a push.
+const ONSET_PUSH_SAMPLES: u32 = 3;
+/// Time constant of the idle reference of the lateral ZMP positions, s.
+const ONSET_REF_TAU_S: f64 = 0.5;
 
 /// Start-up tare accumulator.
 #[derive(Debug, Clone, Copy, Default)]
@@ -217,6 +259,9 @@ pub struct Observer {
     g_eff: LowPass,
     cycle: [CycleAverage; 2],
     cycle_weight: f64,
+    onset: GaitOnset,
+    /// Last output before the tare subtraction, m (the value an onset hold keeps).
+    last_out_m: [f64; 2],
     kalman: [LipmKalmanAxis; 2],
     anchor_right: bool,
     last_time_s: Option<f64>,
@@ -266,6 +311,8 @@ impl Observer {
             g_eff: LowPass::default(),
             cycle: [CycleAverage::default(); 2],
             cycle_weight: 0.0,
+            onset: GaitOnset::default(),
+            last_out_m: [0.0; 2],
             kalman: [LipmKalmanAxis::default(); 2],
             anchor_right: false,
             last_time_s: None,
@@ -314,6 +361,8 @@ impl Observer {
         self.g_eff = LowPass::default();
         self.cycle = [CycleAverage::default(); 2];
         self.cycle_weight = 0.0;
+        self.onset = GaitOnset::default();
+        self.last_out_m = [0.0; 2];
         self.kalman = [LipmKalmanAxis::default(); 2];
         self.anchor_right = false;
         self.last_time_s = None;
@@ -761,6 +810,7 @@ impl Observer {
         }
 
         // Walking: gait-cycle average, blended in and out over `transition_s` (no jump).
+        let mut cycle_avg: Option<([f64; 2], f64)> = None;
         if cfg.gait.walking_cycle_average {
             let period = self.gait.period_s().filter(|p| (0.2..=5.0).contains(p));
             let src = match cfg.estimator {
@@ -788,6 +838,7 @@ impl Observer {
             };
             self.cycle_weight += (want - self.cycle_weight).clamp(-rate, rate);
             let w = self.cycle_weight;
+            cycle_avg = Some((avg, w));
             if w > 0.0 {
                 filtered = [
                     (1.0 - w) * filtered[0] + w * avg[0],
@@ -795,6 +846,28 @@ impl Observer {
                 ];
             }
         }
+
+        // Gait onset: hold the pre-gait output through the first steps (see `GaitOnset`).
+        if cfg.gait.onset_hold && cfg.gait.mode == GaitModeSetting::Auto {
+            let lateral = zmp_measured.map(|p| (p[1], model_y));
+            let (out, active) = Self::onset_step(
+                &mut self.onset,
+                &cfg.gait,
+                self.last_out_m,
+                sample.time_s,
+                dt,
+                switched && gait_mode == GaitMode::Standing,
+                gait_mode == GaitMode::Walking,
+                lateral,
+                filtered,
+                cycle_avg,
+            );
+            if active {
+                flags.set(QualityFlags::GAIT_ONSET);
+            }
+            filtered = out;
+        }
+        self.last_out_m = filtered;
 
         let filtered = if self.tare.done {
             [
@@ -811,11 +884,19 @@ impl Observer {
         ];
         self.started = true;
 
+        let force_out = if cfg.deadband_radial {
+            deadband_radial(force_raw, cfg.deadband_n)
+        } else {
+            [
+                deadband(force_raw[0], cfg.deadband_n),
+                deadband(force_raw[1], cfg.deadband_n),
+            ]
+        };
         let zm = zmp_measured.unwrap_or([f64::NAN; 2]);
         let est = Estimate {
             time_s: sample.time_s,
-            force_x_n: deadband(force_raw[0], cfg.deadband_n),
-            force_y_n: deadband(force_raw[1], cfg.deadband_n),
+            force_x_n: force_out[0],
+            force_y_n: force_out[1],
             force_raw_x_n: force_raw[0],
             force_raw_y_n: force_raw[1],
             support,
@@ -855,6 +936,106 @@ impl Observer {
         };
         self.last = est;
         est
+    }
+
+    /// One step of the gait-onset hold. `lateral` = (measured, model) lateral ZMP (ground
+    /// frame, m); `live` the output so far; `cycle` the cycle average and its blend weight.
+    /// Returns the output and whether the hold is active.
+    #[allow(clippy::too_many_arguments)]
+    fn onset_step(
+        o: &mut GaitOnset,
+        cfg: &crate::config::GaitConfig,
+        last_out_m: [f64; 2],
+        now_s: f64,
+        dt: f64,
+        switched_standing: bool,
+        walking: bool,
+        lateral: Option<(f64, f64)>,
+        live: [f64; 2],
+        cycle: Option<([f64; 2], f64)>,
+    ) -> ([f64; 2], bool) {
+        let blend = |a: [f64; 2], b: [f64; 2], w: f64| {
+            [(1.0 - w) * a[0] + w * b[0], (1.0 - w) * a[1] + w * b[1]]
+        };
+        if o.phase == OnsetPhase::Idle {
+            if let Some((m, k)) = lateral {
+                if o.have_ref {
+                    let a = (dt / ONSET_REF_TAU_S).clamp(0.0, 1.0);
+                    o.ref_measured += a * (m - o.ref_measured);
+                    o.ref_model += a * (k - o.ref_model);
+                } else {
+                    (o.ref_measured, o.ref_model, o.have_ref) = (m, k, true);
+                }
+            }
+            if !(switched_standing && o.have_ref) {
+                return (live, false);
+            }
+            o.phase = OnsetPhase::Confirming;
+            o.start_s = now_s;
+            o.held_m = last_out_m;
+            o.sum_measured = 0.0;
+            o.sum_model = 0.0;
+            o.confirm_n = 0;
+        }
+        if o.phase == OnsetPhase::Confirming {
+            if let Some((m, k)) = lateral {
+                o.sum_measured += m - o.ref_measured;
+                o.sum_model += k - o.ref_model;
+            }
+            o.confirm_n += 1;
+            let gait = o.sum_measured * o.sum_model > 0.0
+                && o.sum_model.abs() >= ONSET_MODEL_SHARE * o.sum_measured.abs();
+            // A push shows at once (the CoP jumps, the CoM stays): released after a few
+            // samples; a gait onset must hold up over the whole window.
+            let decided = now_s - o.start_s >= cfg.onset_confirm_s
+                || (!gait && o.confirm_n >= ONSET_PUSH_SAMPLES);
+            if !decided {
+                return (o.held_m, true);
+            }
+            if !gait {
+                // A push (or noise): the live estimate has been tracking all along.
+                o.phase = OnsetPhase::Idle;
+                return (live, false);
+            }
+            o.phase = OnsetPhase::Holding;
+        }
+        if o.phase == OnsetPhase::Holding {
+            match cycle {
+                // Walking with the cycle average: hand over from the held value straight to
+                // the average as it is blended in (the low-pass never reaches the output).
+                Some((avg, w)) if walking || w > 0.0 => {
+                    if w >= 1.0 {
+                        o.phase = OnsetPhase::Idle;
+                        return (avg, false);
+                    }
+                    if !walking && now_s - o.start_s >= cfg.window_s {
+                        o.phase = OnsetPhase::Releasing;
+                        o.release = 0.0;
+                    } else {
+                        return (blend(o.held_m, avg, w), true);
+                    }
+                }
+                _ => {
+                    if walking || now_s - o.start_s >= cfg.window_s {
+                        o.phase = OnsetPhase::Releasing;
+                        o.release = 0.0;
+                    } else {
+                        return (o.held_m, true);
+                    }
+                }
+            }
+        }
+        // Releasing.
+        o.release += if cfg.transition_s > 0.0 {
+            dt / cfg.transition_s
+        } else {
+            1.0
+        };
+        if o.release >= 1.0 {
+            o.phase = OnsetPhase::Idle;
+            return (live, false);
+        }
+        (blend(o.held_m, live, o.release), true)
     }
 
     /// The previous estimate at a new time with `flag` set (invalid input).

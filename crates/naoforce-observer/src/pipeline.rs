@@ -152,6 +152,18 @@ pub fn deadband(x: f64, band: f64) -> f64 {
     if x.abs() < band { 0.0 } else { x }
 }
 
+/// Deadband on the magnitude: `(x, y)` with `|(x, y)| < band` becomes `(0, 0)`. Above the band
+/// each axis keeps the per-axis deadband (a small cross-axis residual is still 0), unless that
+/// would zero both: a force whose magnitude is above the band (a small diagonal pull) is never
+/// reported as nothing. So `|out| ≥ band` exactly when `|(x, y)| ≥ band`.
+pub fn deadband_radial(v: [f64; 2], band: f64) -> [f64; 2] {
+    if v[0].hypot(v[1]) < band {
+        return [0.0, 0.0];
+    }
+    let per_axis = [deadband(v[0], band), deadband(v[1], band)];
+    if per_axis == [0.0, 0.0] { v } else { per_axis }
+}
+
 /// First-order low-pass filter `y += α·(x − y)` with `α = 1 − exp(−2π·f_c·T)` (exact
 /// discretisation of `τ·ẏ + y = x`, `τ = 1/(2π f_c)`). The cutoff may change between steps
 /// without a jump in the output (the state is kept). At start-up `α` is at least `1/k` for the
@@ -490,6 +502,18 @@ mod tests {
         let (m, g, h, f) = (5.3, 9.81, 0.315, -2.0);
         let dz = f * h / (m * g);
         assert!((force_from_zmp_difference(m, g, dz, h) - f).abs() < 1e-12);
+    }
+
+    #[test]
+    fn radial_deadband_keeps_a_diagonal_above_the_band() {
+        // 0.42 N per axis: each axis is inside a 0.5 N band, the magnitude 0.59 N is not.
+        assert_eq!(deadband_radial([0.42, -0.42], 0.5), [0.42, -0.42]);
+        assert_eq!(deadband_radial([0.3, 0.3], 0.5), [0.0, 0.0]);
+        assert_eq!(deadband_radial([-0.51, 0.0], 0.5), [-0.51, 0.0]);
+        assert_eq!(deadband_radial([0.0, 0.49], 0.5), [0.0, 0.0]);
+        // Above the band a small cross-axis residual is still cut.
+        assert_eq!(deadband_radial([-2.0, 0.1], 0.5), [-2.0, 0.0]);
+        assert_eq!(deadband_radial([0.7, 0.45], 0.5), [0.7, 0.0]);
     }
 
     #[test]

@@ -429,3 +429,19 @@ fn a_push_during_the_tare_window_is_not_tared_away() {
     let (_, fx, _) = *out.last().unwrap();
     assert!((fx + 2.0).abs() < 0.1, "fx = {fx}");
 }
+
+#[test]
+fn small_diagonal_force_is_not_cut_by_the_deadband() {
+    // 0.59 N at 45°: each axis (0.42 N) is inside the 0.5 N deadband, the force is not.
+    let mut cfg = ObserverConfig::default();
+    cfg.tare.enabled = false;
+    let out = run_step(&cfg, [0.42, -0.42], 0.0, 2.0);
+    let (_, fx, fy) = *out.last().unwrap();
+    assert!((fx - 0.42).abs() < 0.02, "fx = {fx}");
+    assert!((fy + 0.42).abs() < 0.02, "fy = {fy}");
+    // The per-axis deadband reports nothing.
+    cfg.deadband_radial = false;
+    let out = run_step(&cfg, [0.42, -0.42], 0.0, 2.0);
+    let (_, fx, fy) = *out.last().unwrap();
+    assert_eq!((fx, fy), (0.0, 0.0));
+}

@@ -14,10 +14,7 @@ use naoforce_observer::score::{ForceSeries, Score, score};
 use naoforce_observer::{Estimate, Observer, ObserverConfig};
 
 /// `Err` when the generator cannot produce the scenario (e.g. no leg solution for a lean).
-fn run(
-    cfg: &ObserverConfig,
-    sc: &ScenarioConfig,
-) -> Result<(Vec<Estimate>, ForceSeries), String> {
+fn run(cfg: &ObserverConfig, sc: &ScenarioConfig) -> Result<(Vec<Estimate>, ForceSeries), String> {
     let model = v5_model();
     let layout = InputLayout::new(&model);
     let map = layout
@@ -230,7 +227,6 @@ fn print_sweep_table() {
             );
         }
     }
-    drop(case);
 
     println!(
         "| group | cases | fail | worst steady err % | worst settle ±20 % s | worst settle ±10 % s | false det. before (cases) | worst no-force \\|F\\|>0.5 N % |"
