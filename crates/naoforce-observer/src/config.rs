@@ -262,6 +262,12 @@ impl ObserverConfig {
         nonneg("gait.transition_s", self.gait.transition_s)?;
         nonneg("gait.onset_confirm_s", self.gait.onset_confirm_s)?;
         pos(
+            "gait.standing_settled_cutoff_hz",
+            self.gait.standing_settled_cutoff_hz,
+        )?;
+        nonneg("gait.settle_s", self.gait.settle_s)?;
+        nonneg("tare.refine_until_s", self.tare.refine_until_s)?;
+        pos(
             "gait.standing_steady_cutoff_hz",
             self.gait.standing_steady_cutoff_hz,
         )?;
@@ -411,6 +417,12 @@ pub struct TareConfig {
     pub max_offset_n: f64,
     /// The robot counts as still while |gyro| stays below this, rad/s.
     pub still_gyro_rad_s: f64,
+    /// After `duration_s` the offset is applied and then refined (running mean over more
+    /// still samples) until this much still time, as long as nothing changes (no push seen by
+    /// the two-speed filter, output within half the deadband); `<= duration_s` turns
+    /// it off, s. (Not printed by `check-config` while at its default.)
+    #[serde(skip_serializing_if = "is_default_refine")]
+    pub refine_until_s: f64,
 }
 
 impl Default for TareConfig {
@@ -420,6 +432,7 @@ impl Default for TareConfig {
             duration_s: 0.5,
             max_offset_n: 1.0,
             still_gyro_rad_s: 0.05,
+            refine_until_s: DEFAULT_TARE_REFINE_UNTIL_S,
         }
     }
 }
@@ -458,6 +471,15 @@ pub struct GaitConfig {
     /// towards walking it drops at once; 0 switches at once both ways. The filter state is
     /// kept, so the hand-over makes no jump.
     pub transition_s: f64,
+    /// While standing and steady, the steady cutoff narrows further, geometrically from
+    /// `standing_steady_cutoff_hz` to this over `settle_s` of steady time (a change resets it);
+    /// equal to `standing_steady_cutoff_hz` turns it off, Hz. (Not printed by `check-config`
+    /// while at its default.)
+    #[serde(skip_serializing_if = "is_default_settled_cutoff")]
+    pub standing_settled_cutoff_hz: f64,
+    /// See `standing_settled_cutoff_hz`, s.
+    #[serde(skip_serializing_if = "is_default_settle")]
+    pub settle_s: f64,
     /// Gait-onset hold (mode `"auto"` only): at a support switch while standing, the output is
     /// held for `onset_confirm_s`; if the lateral load shift is explained by the CoM's own
     /// motion (model ZMP moving with the measured one: a step starts, not a push), the hold
@@ -468,6 +490,25 @@ pub struct GaitConfig {
     /// Time the onset hold watches the load shift before deciding gait vs. push, s.
     #[serde(skip_serializing_if = "is_default_onset_confirm")]
     pub onset_confirm_s: f64,
+}
+
+/// Default of [`GaitConfig::standing_settled_cutoff_hz`], Hz.
+pub const DEFAULT_SETTLED_CUTOFF_HZ: f64 = 0.25;
+/// Default of [`GaitConfig::settle_s`], s.
+pub const DEFAULT_SETTLE_S: f64 = 2.0;
+/// Default of [`TareConfig::refine_until_s`], s.
+pub const DEFAULT_TARE_REFINE_UNTIL_S: f64 = 1.5;
+
+fn is_default_settled_cutoff(v: &f64) -> bool {
+    *v == DEFAULT_SETTLED_CUTOFF_HZ
+}
+
+fn is_default_settle(v: &f64) -> bool {
+    *v == DEFAULT_SETTLE_S
+}
+
+fn is_default_refine(v: &f64) -> bool {
+    *v == DEFAULT_TARE_REFINE_UNTIL_S
 }
 
 /// Default of [`GaitConfig::onset_confirm_s`], s.
@@ -495,6 +536,8 @@ impl Default for GaitConfig {
             release_threshold_n: 0.1,
             walking_cycle_average: true,
             transition_s: 0.5,
+            standing_settled_cutoff_hz: DEFAULT_SETTLED_CUTOFF_HZ,
+            settle_s: DEFAULT_SETTLE_S,
             onset_hold: true,
             onset_confirm_s: DEFAULT_ONSET_CONFIRM_S,
         }

@@ -21,8 +21,9 @@ use crate::config::{
 use crate::estimate::{Estimate, GaitMode, QualityFlags, SupportFoot, SupportState};
 use crate::lipm_kalman::{LipmKalmanAxis, LipmNoise};
 use crate::pipeline::{
-    CycleAverage, LowPass, SchmittTrigger, TwoSpeedLowPass, combine_cop, deadband, deadband_radial,
-    foot_cop, force_from_zmp_difference, imu_acceleration, mat_vec, model_zmp, torso_tilt,
+    CycleAverage, LowPass, SchmittTrigger, Settling, TwoSpeedLowPass, combine_cop, deadband,
+    deadband_radial, foot_cop, force_from_zmp_difference, imu_acceleration, mat_vec, model_zmp,
+    torso_tilt,
 };
 
 /// Kilograms (NAOqi FSR unit) to newtons: the standard gravity NAOqi uses.
@@ -176,6 +177,8 @@ struct Tare {
     recent: [[f64; 2]; TARE_GUARD],
     recent_sum: [f64; 2],
     recent_next: usize,
+    /// Offset applied, still refined with more still samples (`tare.refine_until_s`).
+    refining: bool,
 }
 
 /// Logarithms of the configured cutoffs (computed once).
@@ -186,6 +189,8 @@ struct Cutoffs {
     span: f64,
     ln_ratio_standing: f64,
     ln_ratio_walking: f64,
+    /// ln(settled / steady) while standing.
+    ln_settle_standing: f64,
 }
 
 impl Cutoffs {
@@ -199,6 +204,9 @@ impl Cutoffs {
             span: (ln_standing - ln_walking).abs(),
             ln_ratio_standing: (g.standing_steady_cutoff_hz / g.standing_cutoff_hz).ln(),
             ln_ratio_walking: (g.walking_steady_cutoff_hz / g.walking_cutoff_hz).ln(),
+            ln_settle_standing: (g.standing_settled_cutoff_hz / g.standing_steady_cutoff_hz)
+                .ln()
+                .min(0.0),
         }
     }
 }
@@ -206,6 +214,9 @@ impl Cutoffs {
 /// A foot carrying less than this share of the weight counts as "lightly loaded" for the
 /// landing detector.
 const LANDING_LIGHT_FRACTION: f64 = 0.25;
+
+/// While the tare is refined, the output must stay below this share of the deadband.
+const TARE_REFINE_QUIET_SHARE: f64 = 0.5;
 
 /// Samples at the end of the tare window that are dropped when a push ends it early.
 const TARE_GUARD: usize = 4;
@@ -273,6 +284,8 @@ pub struct Observer {
     log_cutoff: f64,
     cutoffs: Cutoffs,
     cutoff_pair: (f64, f64),
+    /// Floor of the steady cutoff while settled, Hz.
+    settled_hz: f64,
     started: bool,
     last: Estimate,
     last_joints: JointAngles,
@@ -324,6 +337,7 @@ impl Observer {
             log_cutoff,
             cutoffs: Cutoffs::new(config),
             cutoff_pair: (f64::NAN, f64::NAN),
+            settled_hz: f64::NAN,
             started: false,
             last: Estimate::default(),
         })
@@ -373,6 +387,7 @@ impl Observer {
         self.hold_until_s = f64::NEG_INFINITY;
         self.log_cutoff = initial_cutoff(&self.config).ln();
         self.cutoff_pair = (f64::NAN, f64::NAN);
+        self.settled_hz = f64::NAN;
         self.started = false;
         self.last = Estimate::default();
         self.last_kin = None;
@@ -724,8 +739,13 @@ impl Observer {
             };
             let steady = cutoff * ((1.0 - w) * c.ln_ratio_standing + w * c.ln_ratio_walking).exp();
             self.cutoff_pair = (cutoff, steady);
+            self.settled_hz = steady * ((1.0 - w) * c.ln_settle_standing).exp();
         }
         let (cutoff, steady_cutoff) = self.cutoff_pair;
+        let settling = Settling {
+            settled_hz: self.settled_hz,
+            settle_s: cfg.gait.settle_s,
+        };
         let n_to_m = lever / (self.mass_kg * g_eff);
         let mut tracking = false;
 
@@ -733,10 +753,11 @@ impl Observer {
             EstimatorKind::LowPass => {
                 let mut out = [0.0; 2];
                 for ((o, lp), x) in out.iter_mut().zip(self.low_pass.iter_mut()).zip(input) {
-                    let (y, t) = lp.update(
+                    let (y, t) = lp.update_settling(
                         x,
                         cutoff,
                         steady_cutoff,
+                        Some(settling),
                         cfg.gait.change_threshold_n * n_to_m,
                         cfg.gait.release_threshold_n * n_to_m,
                         dt,
@@ -767,9 +788,13 @@ impl Observer {
             }
         };
 
-        // Start-up tare while still: learn the mean filtered difference (sensor bias).
-        if cfg.tare.enabled && !self.tare.done {
-            flags.set(QualityFlags::TARE_PENDING);
+        // Start-up tare while still: learn the mean filtered difference (sensor bias). After
+        // `duration_s` the offset is applied and refined while nothing changes.
+        if cfg.tare.enabled && (!self.tare.done || self.tare.refining) {
+            let refining = self.tare.done;
+            if !refining {
+                flags.set(QualityFlags::TARE_PENDING);
+            }
             let gyro_norm = sample.gyroscope.iter().map(|v| v * v).sum::<f64>().sqrt();
             let still = gyro_norm.is_finite()
                 && gyro_norm < cfg.tare.still_gyro_rad_s
@@ -784,14 +809,24 @@ impl Observer {
                 EstimatorKind::Kalman => filtered,
             };
             let max_m = cfg.tare.max_offset_n * lever / (self.mass_kg * g_eff);
-            if tracking {
+            // While refining, the output must stay near zero (a slow force the change detector
+            // misses ends the refinement instead of being learned).
+            let quiet = !refining || {
+                let o = self.tare.offset_m;
+                (filtered[0] - o[0]).hypot(filtered[1] - o[1]) / n_to_m
+                    < TARE_REFINE_QUIET_SHARE * cfg.deadband_n
+            };
+            if tracking || !quiet {
                 // A change inside the window is a push, not a bias: finish the tare with the
                 // samples before it (minus the last few, which may already see the push).
                 let recent = self.tare.recent_sum;
                 let k = self.tare.n.min(TARE_GUARD as u32);
                 let n = self.tare.n - k;
                 let sum = [self.tare.sum[0] - recent[0], self.tare.sum[1] - recent[1]];
-                self.tare.finish(sum, n, max_m);
+                if n > 0 || !refining {
+                    self.tare.finish(sum, n, max_m);
+                }
+                self.tare.refining = false;
             } else if still {
                 self.tare.still_time_s += dt;
                 self.tare.add(src);
@@ -799,10 +834,14 @@ impl Observer {
                 if expected > 0.0 {
                     self.tare.sum_load_ratio += (left_total + right_total) / expected;
                 }
-                if self.tare.still_time_s >= cfg.tare.duration_s && self.tare.n > 0 {
+                if (refining || self.tare.still_time_s >= cfg.tare.duration_s) && self.tare.n > 0 {
                     let (sum, n) = (self.tare.sum, self.tare.n);
                     self.tare.finish(sum, n, max_m);
+                    self.tare.refining = self.tare.still_time_s < cfg.tare.refine_until_s;
                 }
+            } else if refining {
+                // Motion ends the refinement (the offset learned so far stays).
+                self.tare.refining = false;
             }
         }
         if self.tare.clamped {

@@ -240,6 +240,16 @@ pub struct TwoSpeedLowPass {
     fast: LowPass,
     out: LowPass,
     tracking: bool,
+    /// Time since the last change was followed (tracking ended), s.
+    steady_time_s: f64,
+}
+
+/// How the steady cutoff of [`TwoSpeedLowPass`] narrows while nothing changes: from
+/// `steady_hz` geometrically down to `settled_hz` over `settle_s` of steady time.
+#[derive(Debug, Clone, Copy)]
+pub struct Settling {
+    pub settled_hz: f64,
+    pub settle_s: f64,
 }
 
 impl TwoSpeedLowPass {
@@ -253,8 +263,27 @@ impl TwoSpeedLowPass {
         release: f64,
         period_s: f64,
     ) -> (f64, bool) {
+        self.update_settling(x, fast_hz, steady_hz, None, enter, release, period_s)
+    }
+
+    /// [`TwoSpeedLowPass::update`] with a steady cutoff that keeps narrowing the longer the
+    /// input stays steady: a constant observed in white noise is best estimated by the mean
+    /// since it last changed, whose bandwidth shrinks with that time. The floor
+    /// `settled_hz` keeps a slow drift followed; a change resets it (tracking).
+    #[allow(clippy::too_many_arguments)]
+    pub fn update_settling(
+        &mut self,
+        x: f64,
+        fast_hz: f64,
+        steady_hz: f64,
+        settling: Option<Settling>,
+        enter: f64,
+        release: f64,
+        period_s: f64,
+    ) -> (f64, bool) {
         if !self.out.initialised {
             self.fast.update(x, fast_hz, period_s);
+            self.steady_time_s = 0.0;
             return (self.out.update(x, steady_hz, period_s), false);
         }
         let f = self.fast.update(x, fast_hz, period_s);
@@ -265,9 +294,23 @@ impl TwoSpeedLowPass {
             self.tracking = false;
         }
         let cutoff = if self.tracking {
+            self.steady_time_s = 0.0;
             fast_hz
         } else {
-            steady_hz.min(fast_hz)
+            self.steady_time_s += period_s;
+            let mut c = steady_hz;
+            if let Some(st) = settling
+                && st.settled_hz > 0.0
+                && st.settled_hz < steady_hz
+            {
+                let k = if st.settle_s > 0.0 {
+                    (self.steady_time_s / st.settle_s).min(1.0)
+                } else {
+                    1.0
+                };
+                c = steady_hz * (st.settled_hz / steady_hz).powf(k);
+            }
+            c.min(fast_hz)
         };
         (self.out.update(x, cutoff, period_s), self.tracking)
     }
@@ -502,6 +545,48 @@ mod tests {
         let (m, g, h, f) = (5.3, 9.81, 0.315, -2.0);
         let dz = f * h / (m * g);
         assert!((force_from_zmp_difference(m, g, dz, h) - f).abs() < 1e-12);
+    }
+
+    #[test]
+    fn settling_narrows_the_steady_cutoff_and_a_change_resets_it() {
+        // White-ish input around 0: the settled filter's output varies less than the plain
+        // two-speed filter's after a few seconds.
+        let dt = 1.0 / 60.0;
+        let mut plain = TwoSpeedLowPass::default();
+        let mut settling = TwoSpeedLowPass::default();
+        let st = Some(Settling {
+            settled_hz: 0.25,
+            settle_s: 2.0,
+        });
+        let mut state = 12345u64;
+        let mut dev = [0.0f64; 2];
+        for i in 0..1200 {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let x = ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.2;
+            let a = plain.update(x, 4.0, 0.5, 0.5, 0.1, dt).0;
+            let b = settling.update_settling(x, 4.0, 0.5, st, 0.5, 0.1, dt).0;
+            if i >= 300 {
+                dev[0] += a * a;
+                dev[1] += b * b;
+            }
+        }
+        assert!(dev[1] < 0.7 * dev[0], "{dev:?}");
+        // A step: both follow it at the response cutoff (tracking resets the settling).
+        let mut t = (false, false);
+        for _ in 0..3 {
+            t.0 |= plain.update(1.0, 4.0, 0.5, 0.5, 0.1, dt).1;
+            t.1 |= settling.update_settling(1.0, 4.0, 0.5, st, 0.5, 0.1, dt).1;
+        }
+        assert!(t.0 && t.1);
+        let mut ys = (0.0, 0.0);
+        for _ in 0..30 {
+            ys.0 = plain.update(1.0, 4.0, 0.5, 0.5, 0.1, dt).0;
+            ys.1 = settling.update_settling(1.0, 4.0, 0.5, st, 0.5, 0.1, dt).0;
+        }
+        assert!((ys.0 - ys.1).abs() < 0.02, "{ys:?}");
+        assert!(ys.1 > 0.9, "{ys:?}");
     }
 
     #[test]

@@ -46,6 +46,7 @@ fn stepping_start_makes_no_false_force() {
             let mut sc = ScenarioConfig::new(ScenarioKind::Stepping);
             sc.seed = seed;
             sc.direction = dir;
+            sc.duration_s = 8.0;
             let (est, s) = run(&on, &sc);
             assert!(
                 s.false_detections_before_onset <= 3,
@@ -86,6 +87,7 @@ fn lateral_push_while_standing_is_not_taken_for_a_gait_onset() {
     for (mag, dir) in [(2.0, [0.0, 1.0]), (4.0, [0.0, -1.0]), (3.0, [1.0, 1.0])] {
         for seed in 1..=3 {
             let mut sc = ScenarioConfig::new(ScenarioKind::StandStep);
+            sc.duration_s = 6.0;
             sc.force_n = mag;
             sc.direction = dir;
             sc.seed = seed;
