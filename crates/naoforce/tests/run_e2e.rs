@@ -631,9 +631,9 @@ fn config_errors_are_one_clear_line() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[test]
-fn sigterm_finishes_cleanly_with_exit_0_and_a_complete_csv() {
-    let dir = tmpdir("sig");
+/// Stop a running daemon with `signal`: exit 0, the summary printed, every estimate in the CSV.
+fn stops_cleanly_on(signal: &str) {
+    let dir = tmpdir(&format!("sig{signal}"));
     let csv = dir.join("est.csv");
     let (_replay, url) = replay("tcp://127.0.0.1:0");
     let mut run = Proc::spawn(
@@ -653,7 +653,7 @@ fn sigterm_finishes_cleanly_with_exit_0_and_a_complete_csv() {
     run.line_starting("ndjson listening on ", Duration::from_secs(20));
     std::thread::sleep(Duration::from_millis(1500));
     let pid = run.child.id().to_string();
-    let st = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    let st = Command::new("kill").args([signal, &pid]).status().unwrap();
     assert!(st.success());
     let status = run.wait(Duration::from_secs(10));
     assert!(status.success(), "exit {status:?}: {}", run.stderr());
@@ -667,6 +667,16 @@ fn sigterm_finishes_cleanly_with_exit_0_and_a_complete_csv() {
         "every estimate is in the CSV"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sigterm_finishes_cleanly_with_exit_0_and_a_complete_csv() {
+    stops_cleanly_on("-TERM");
+}
+
+#[test]
+fn sigint_finishes_cleanly_with_exit_0_and_a_complete_csv() {
+    stops_cleanly_on("-INT");
 }
 
 #[test]
