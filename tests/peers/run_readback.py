@@ -37,6 +37,7 @@ SUFFIXES = [
     "Detected",
     "Time",
     "Tick",
+    "Flags",
 ]
 
 

@@ -288,11 +288,29 @@ fn run_estimates_the_pull_and_publishes_to_ndjson_csv_and_almemory() {
         "force_y_n",
         "support",
         "walking",
+        "flags",
+        "quality",
         "estimate",
     ] {
         assert!(first.get(k).is_some(), "NDJSON line lacks {k}: {first}");
     }
     assert!(first["estimate"].get("zmp_measured_x_m").is_some());
+    // quality flags by name: the start-up tare, then nothing to report while standing
+    let q = |l: &Json| -> Vec<String> {
+        l["quality"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|v| v.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    assert!(
+        q(first).contains(&"tare_pending".to_string()),
+        "first line (subscribed before the first tick): {first}"
+    );
+    assert!(!q(lines.last().unwrap()).contains(&"tare_pending".to_string()));
     assert!(
         lines.iter().any(|l| l.get("health").is_some()),
         "no health in the stream"
@@ -362,6 +380,8 @@ fn run_estimates_the_pull_and_publishes_to_ndjson_csv_and_almemory() {
     assert_eq!(kv["NaoForce/Support"], "double");
     assert_eq!(kv["NaoForce/Walking"], 0);
     assert!(kv["NaoForce/Tick"].as_i64().unwrap() > 200);
+    let kf = keys_json(&url, &["NaoForce/Flags"]);
+    assert_eq!(kf["NaoForce/Flags"], last["flags"], "{kf} vs {last}");
 
     // … and with the real libqi
     if let Some(py) = qi_python() {

@@ -75,6 +75,8 @@ mod tests {
                     support: "double".into(),
                     walking: false,
                     csv_row: format!("{i},-1,0.5"),
+                    flags: 0,
+                    quality: Vec::new(),
                 },
             };
             sink.write(&rec).unwrap();
@@ -105,6 +107,8 @@ mod tests {
                 support: String::new(),
                 walking: false,
                 csv_row: "0.5".into(),
+                flags: 0,
+                quality: Vec::new(),
             },
         };
         sink.write(&rec).unwrap();

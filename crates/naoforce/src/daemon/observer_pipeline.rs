@@ -4,7 +4,9 @@ use super::record::StepOutput;
 use super::run_loop::Pipeline;
 use naoforce_kinematics::RobotModel;
 use naoforce_observer::keys::InputLayout;
-use naoforce_observer::{Estimate, GaitMode, Observer, ObserverConfig, Sample, SupportState};
+use naoforce_observer::{
+    Estimate, GaitMode, Observer, ObserverConfig, QualityFlags, Sample, SupportState,
+};
 
 pub struct ObserverPipeline {
     layout: InputLayout,
@@ -43,6 +45,33 @@ impl ObserverPipeline {
     pub fn into_estimates(self) -> Vec<Estimate> {
         self.kept.unwrap_or_default()
     }
+}
+
+/// Names of the observer's quality bits, in the stream (`"quality": [...]`).
+const FLAG_NAMES: &[(u32, &str)] = &[
+    (QualityFlags::TARE_PENDING, "tare_pending"),
+    (QualityFlags::FSR_SATURATED, "fsr_saturated"),
+    (QualityFlags::HELD, "held"),
+    (QualityFlags::LANDING, "landing"),
+    (QualityFlags::NO_CONTACT, "no_contact"),
+    (QualityFlags::INVALID_INPUT, "invalid_input"),
+    (QualityFlags::COP_OUTSIDE, "cop_outside"),
+    (QualityFlags::TARE_CLAMPED, "tare_clamped"),
+    (QualityFlags::GAIT_ONSET, "gait_onset"),
+];
+
+/// The names of the set bits (a bit without a name here is reported as `"other"`).
+pub fn quality_names(flags: QualityFlags) -> Vec<&'static str> {
+    let mut names: Vec<&'static str> = FLAG_NAMES
+        .iter()
+        .filter(|(bit, _)| flags.has(*bit))
+        .map(|(_, n)| *n)
+        .collect();
+    let known = FLAG_NAMES.iter().fold(0u32, |m, (bit, _)| m | bit);
+    if flags.0 & !known != 0 {
+        names.push("other");
+    }
+    names
 }
 
 pub fn support_label(s: SupportState) -> &'static str {
@@ -89,6 +118,8 @@ impl Pipeline for ObserverPipeline {
             } else {
                 String::new()
             },
+            flags: est.flags.0,
+            quality: quality_names(est.flags),
         })
     }
 
@@ -141,6 +172,16 @@ mod tests {
         assert_eq!(last.support, "double");
         assert!(!last.walking);
         assert_eq!(p.into_estimates().len(), rec.len());
+    }
+
+    #[test]
+    fn quality_bits_have_names() {
+        assert!(quality_names(QualityFlags(0)).is_empty());
+        let mut f = QualityFlags::default();
+        f.set(QualityFlags::TARE_PENDING);
+        f.set(QualityFlags::HELD);
+        assert_eq!(quality_names(f), ["tare_pending", "held"]);
+        assert_eq!(quality_names(QualityFlags(1 << 30)), ["other"]);
     }
 
     #[test]

@@ -17,6 +17,10 @@ pub struct StepOutput {
     /// The estimate's CSV row without newline, one cell per column of the pipeline's CSV
     /// header (the same columns as `naoforce estimate` writes).
     pub csv_row: String,
+    /// The observer's quality bits (0 = nothing to report).
+    pub flags: u32,
+    /// Names of the quality bits that are set (`"tare_pending"`, `"fsr_saturated"`, …).
+    pub quality: Vec<&'static str>,
 }
 
 /// One published tick.
@@ -64,6 +68,16 @@ impl TickRecord {
         push_str(&mut out, &self.out.support);
         out.push_str(",\"walking\":");
         out.push_str(if self.out.walking { "true" } else { "false" });
+        out.push_str(",\"flags\":");
+        let _ = write!(out, "{}", self.out.flags);
+        out.push_str(",\"quality\":[");
+        for (i, q) in self.out.quality.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            push_str(&mut out, q);
+        }
+        out.push(']');
         out.push_str(",\"rtt_ms\":");
         push_num(&mut out, self.rtt_ms);
         out.push_str(",\"estimate\":{");
@@ -131,6 +145,8 @@ mod tests {
                 support: "double".into(),
                 walking: false,
                 csv_row: "1.5,-3,,NaN,left,true".into(),
+                flags: 6,
+                quality: vec!["fsr_saturated", "held"],
             },
         }
     }
@@ -156,6 +172,8 @@ mod tests {
         assert_eq!(v["force_n"], 5.0);
         assert_eq!(v["support"], "double");
         assert_eq!(v["walking"], false);
+        assert_eq!(v["flags"], 6);
+        assert_eq!(v["quality"], serde_json::json!(["fsr_saturated", "held"]));
         assert_eq!(v["estimate"]["time_s"], 1.5);
         assert_eq!(v["estimate"]["force_x_n"], -3);
         assert!(v["estimate"]["cop_x_m"].is_null());

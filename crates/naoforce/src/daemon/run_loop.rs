@@ -677,6 +677,8 @@ mod tests {
                 support: "double".into(),
                 walking: false,
                 csv_row: format!("{time_s},{}", x / 1000.0),
+                flags: 0,
+                quality: Vec::new(),
             })
         }
         fn reset(&mut self) {

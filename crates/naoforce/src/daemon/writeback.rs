@@ -14,6 +14,7 @@
 //! | `<prefix>/Detected` | int | 1 while \|F\| is above the threshold (hysteresis state) |
 //! | `<prefix>/Time` | float | sample time (s) of this estimate |
 //! | `<prefix>/Tick` | int | tick index |
+//! | `<prefix>/Flags` | int | the observer's quality bits (0: nothing to report) |
 //!
 //! Event: `<event>` (default `<prefix>/ForceDetected`) is raised with 1.0 when |F| rises to
 //! `threshold_n` or above and with 0.0 when it falls below `threshold_n - hysteresis_n`.
@@ -114,7 +115,7 @@ pub struct WriteBatch {
 /// Builds the per-tick batch (pure).
 #[derive(Clone, Debug)]
 pub struct BatchBuilder {
-    keys: [String; 8],
+    keys: [String; 9],
     event: String,
     detector: Hysteresis,
 }
@@ -133,6 +134,7 @@ impl BatchBuilder {
                 k("Detected"),
                 k("Time"),
                 k("Tick"),
+                k("Flags"),
             ],
             event: s.event.clone(),
             detector: Hysteresis::new(s.threshold_n, s.hysteresis_n),
@@ -156,6 +158,7 @@ impl BatchBuilder {
             MemValue::Int(i32::from(self.detector.state())),
             f(rec.time_s),
             MemValue::Int(i32::try_from(rec.tick).unwrap_or(i32::MAX)),
+            MemValue::Int(i32::try_from(rec.out.flags).unwrap_or(i32::MAX)),
         ];
         WriteBatch {
             pairs: self.keys.iter().cloned().zip(vals).collect(),
@@ -340,6 +343,8 @@ mod tests {
                 support: "left".into(),
                 walking: true,
                 csv_row: String::new(),
+                flags: 1,
+                quality: vec!["tare_pending"],
             },
         }
     }
@@ -372,7 +377,8 @@ mod tests {
                 "NaoForce/Walking",
                 "NaoForce/Detected",
                 "NaoForce/Time",
-                "NaoForce/Tick"
+                "NaoForce/Tick",
+                "NaoForce/Flags"
             ]
         );
         assert_eq!(batch.pairs[0].1, MemValue::Float(-1.0));
@@ -439,7 +445,7 @@ mod tests {
         wb.submit(&mem, b.build(&rec(0.0, 0.0)));
         wb.shutdown(Duration::from_secs(2)).await;
         let log = mem.log.lock().unwrap().clone();
-        assert!(log.contains(&"insert 8".to_string()), "{log:?}");
+        assert!(log.contains(&"insert 9".to_string()), "{log:?}");
         assert!(log.iter().any(|l| l.contains("ForceDetected Float(1.0)")));
         assert!(log.iter().any(|l| l.contains("ForceDetected Float(0.0)")));
         assert_eq!(counters.almemory_writes.load(Ordering::Relaxed), 2);
