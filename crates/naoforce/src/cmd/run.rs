@@ -28,7 +28,7 @@ pub struct Args {
     /// NAOqi endpoint, overrides `robot.url` (e.g. `tcp://192.168.1.12:9559`).
     #[arg(long, value_name = "tcp://HOST:9559")]
     pub url: Option<String>,
-    /// Stop after this long (seconds, or a duration such as `90s`, `2m`).
+    /// Stop after this long (seconds, or a duration such as `90s`, `2min`).
     #[arg(long, value_name = "S")]
     pub duration: Option<String>,
     /// Write the estimate CSV to FILE (overrides `sinks.csv.path`).
