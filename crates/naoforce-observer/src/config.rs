@@ -480,6 +480,11 @@ pub struct GaitConfig {
     /// See `standing_settled_cutoff_hz`, s.
     #[serde(skip_serializing_if = "is_default_settle")]
     pub settle_s: f64,
+    /// One change detector on the force vector (`|Δ(F_x, F_y)|` against
+    /// `change_threshold_n`) instead of one per axis: a diagonal change is detected like an
+    /// axis-aligned one. (Not printed by `check-config` while at its default.)
+    #[serde(skip_serializing_if = "is_true")]
+    pub joint_change_detection: bool,
     /// Gait-onset hold (mode `"auto"` only): at a support switch while standing, the output is
     /// held for `onset_confirm_s`; if the lateral load shift is explained by the CoM's own
     /// motion (model ZMP moving with the measured one: a step starts, not a push), the hold
@@ -538,6 +543,7 @@ impl Default for GaitConfig {
             transition_s: 0.5,
             standing_settled_cutoff_hz: DEFAULT_SETTLED_CUTOFF_HZ,
             settle_s: DEFAULT_SETTLE_S,
+            joint_change_detection: true,
             onset_hold: true,
             onset_confirm_s: DEFAULT_ONSET_CONFIRM_S,
         }

@@ -23,7 +23,7 @@ use crate::lipm_kalman::{LipmKalmanAxis, LipmNoise};
 use crate::pipeline::{
     CycleAverage, LowPass, SchmittTrigger, Settling, TwoSpeedLowPass, combine_cop, deadband,
     deadband_radial, foot_cop, force_from_zmp_difference, imu_acceleration, mat_vec, model_zmp,
-    torso_tilt,
+    torso_tilt, two_speed_joint,
 };
 
 /// Kilograms (NAOqi FSR unit) to newtons: the standard gravity NAOqi uses.
@@ -751,21 +751,38 @@ impl Observer {
 
         let mut filtered = match cfg.estimator {
             EstimatorKind::LowPass => {
-                let mut out = [0.0; 2];
-                for ((o, lp), x) in out.iter_mut().zip(self.low_pass.iter_mut()).zip(input) {
-                    let (y, t) = lp.update_settling(
-                        x,
+                let enter = cfg.gait.change_threshold_n * n_to_m;
+                let release = cfg.gait.release_threshold_n * n_to_m;
+                if cfg.gait.joint_change_detection {
+                    let (y, t) = two_speed_joint(
+                        &mut self.low_pass,
+                        input,
                         cutoff,
                         steady_cutoff,
                         Some(settling),
-                        cfg.gait.change_threshold_n * n_to_m,
-                        cfg.gait.release_threshold_n * n_to_m,
+                        enter,
+                        release,
                         dt,
                     );
-                    *o = y;
-                    tracking |= t;
+                    tracking = t;
+                    y
+                } else {
+                    let mut out = [0.0; 2];
+                    for ((o, lp), x) in out.iter_mut().zip(self.low_pass.iter_mut()).zip(input) {
+                        let (y, t) = lp.update_settling(
+                            x,
+                            cutoff,
+                            steady_cutoff,
+                            Some(settling),
+                            enter,
+                            release,
+                            dt,
+                        );
+                        *o = y;
+                        tracking |= t;
+                    }
+                    out
                 }
-                out
             }
             EstimatorKind::Kalman => {
                 let omega2 = g_eff / z_c;

@@ -152,16 +152,26 @@ pub fn deadband(x: f64, band: f64) -> f64 {
     if x.abs() < band { 0.0 } else { x }
 }
 
-/// Deadband on the magnitude: `(x, y)` with `|(x, y)| < band` becomes `(0, 0)`. Above the band
-/// each axis keeps the per-axis deadband (a small cross-axis residual is still 0), unless that
-/// would zero both: a force whose magnitude is above the band (a small diagonal pull) is never
-/// reported as nothing. So `|out| ≥ band` exactly when `|(x, y)| ≥ band`.
+/// A component under the deadband and under this share of the other component (direction
+/// within 14° of an axis) is reported as 0 by [`deadband_radial`].
+pub const CROSS_AXIS_SHARE: f64 = 0.25;
+
+/// Deadband on the magnitude: `(x, y)` with `|(x, y)| < band` becomes `(0, 0)`, others pass
+/// unchanged, except that a small cross-axis residual (under the band and under
+/// [`CROSS_AXIS_SHARE`] of the other component) is still 0. So `|out| ≥ band` exactly when
+/// `|(x, y)| ≥ band`, and a small diagonal pull is reported in both components.
 pub fn deadband_radial(v: [f64; 2], band: f64) -> [f64; 2] {
     if v[0].hypot(v[1]) < band {
         return [0.0, 0.0];
     }
-    let per_axis = [deadband(v[0], band), deadband(v[1], band)];
-    if per_axis == [0.0, 0.0] { v } else { per_axis }
+    let keep = |c: f64, other: f64| {
+        if c.abs() < band && c.abs() < CROSS_AXIS_SHARE * other.abs() {
+            0.0
+        } else {
+            c
+        }
+    };
+    [keep(v[0], v[1]), keep(v[1], v[0])]
 }
 
 /// First-order low-pass filter `y += α·(x − y)` with `α = 1 − exp(−2π·f_c·T)` (exact
@@ -242,6 +252,17 @@ pub struct TwoSpeedLowPass {
     tracking: bool,
     /// Time since the last change was followed (tracking ended), s.
     steady_time_s: f64,
+    /// Time since tracking started, s.
+    tracking_time_s: f64,
+}
+
+/// Tracking lasts at least this many time constants of the fast filter: before that the fast
+/// filter has not reached the new value (95 % after 3 τ), so its agreement with the output
+/// (which follows at the same cutoff) says nothing.
+pub const MIN_TRACKING_TIME_CONSTANTS: f64 = 3.0;
+
+fn min_tracking_s(fast_hz: f64) -> f64 {
+    MIN_TRACKING_TIME_CONSTANTS / (std::f64::consts::TAU * fast_hz)
 }
 
 /// How the steady cutoff of [`TwoSpeedLowPass`] narrows while nothing changes: from
@@ -290,27 +311,20 @@ impl TwoSpeedLowPass {
         let div = (f - self.out.value()).abs();
         if !self.tracking && div > enter {
             self.tracking = true;
-        } else if self.tracking && div < release {
+            self.tracking_time_s = 0.0;
+        } else if self.tracking && div < release && self.tracking_time_s >= min_tracking_s(fast_hz)
+        {
             self.tracking = false;
+        }
+        if self.tracking {
+            self.tracking_time_s += period_s;
         }
         let cutoff = if self.tracking {
             self.steady_time_s = 0.0;
             fast_hz
         } else {
             self.steady_time_s += period_s;
-            let mut c = steady_hz;
-            if let Some(st) = settling
-                && st.settled_hz > 0.0
-                && st.settled_hz < steady_hz
-            {
-                let k = if st.settle_s > 0.0 {
-                    (self.steady_time_s / st.settle_s).min(1.0)
-                } else {
-                    1.0
-                };
-                c = steady_hz * (st.settled_hz / steady_hz).powf(k);
-            }
-            c.min(fast_hz)
+            self.settled_cutoff(steady_hz, settling).min(fast_hz)
         };
         (self.out.update(x, cutoff, period_s), self.tracking)
     }
@@ -319,6 +333,75 @@ impl TwoSpeedLowPass {
     pub fn value(&self) -> f64 {
         self.out.value()
     }
+
+    /// The steady cutoff in use after `steady_time_s` of steady input.
+    fn settled_cutoff(&self, steady_hz: f64, settling: Option<Settling>) -> f64 {
+        match settling {
+            Some(st) if st.settled_hz > 0.0 && st.settled_hz < steady_hz => {
+                if st.settle_s > 0.0 && self.steady_time_s < st.settle_s {
+                    steady_hz * (st.settled_hz / steady_hz).powf(self.steady_time_s / st.settle_s)
+                } else {
+                    st.settled_hz
+                }
+            }
+            _ => steady_hz,
+        }
+    }
+}
+
+/// Two [`TwoSpeedLowPass`] filters (the x and y axes) with one change detector on the vector
+/// divergence `|(fast − out)|`: a force changes as a vector, so a diagonal change of
+/// magnitude `d` is detected like an axis-aligned one (per axis it is only `d/√2`). Returns
+/// the outputs and whether they track. Tracking ends when `|(fast − out)| < √2·release`.
+#[allow(clippy::too_many_arguments)]
+pub fn two_speed_joint(
+    filters: &mut [TwoSpeedLowPass; 2],
+    x: [f64; 2],
+    fast_hz: f64,
+    steady_hz: f64,
+    settling: Option<Settling>,
+    enter: f64,
+    release: f64,
+    period_s: f64,
+) -> ([f64; 2], bool) {
+    let [a, b] = filters;
+    if !a.out.initialised || !b.out.initialised {
+        let ya = a.update_settling(x[0], fast_hz, steady_hz, settling, enter, release, period_s);
+        let yb = b.update_settling(x[1], fast_hz, steady_hz, settling, enter, release, period_s);
+        return ([ya.0, yb.0], ya.1 || yb.1);
+    }
+    let fa = a.fast.update(x[0], fast_hz, period_s);
+    let fb = b.fast.update(x[1], fast_hz, period_s);
+    let div = (fa - a.out.value()).hypot(fb - b.out.value());
+    let was = a.tracking || b.tracking;
+    let tracking = if !was && div > enter {
+        a.tracking_time_s = 0.0;
+        true
+    } else if was
+        && div < release * std::f64::consts::SQRT_2
+        && a.tracking_time_s >= min_tracking_s(fast_hz)
+    {
+        // Released when both axes agree to within `release` (the noise of two axes adds).
+        false
+    } else {
+        was
+    };
+    if tracking {
+        a.tracking_time_s += period_s;
+    }
+    let mut y = [0.0; 2];
+    for (f, (o, xi)) in [a, b].into_iter().zip(y.iter_mut().zip(x)) {
+        f.tracking = tracking;
+        let cutoff = if tracking {
+            f.steady_time_s = 0.0;
+            fast_hz
+        } else {
+            f.steady_time_s += period_s;
+            f.settled_cutoff(steady_hz, settling).min(fast_hz)
+        };
+        *o = f.out.update(xi, cutoff, period_s);
+    }
+    (y, tracking)
 }
 
 /// Longest averaging window of [`CycleAverage`], samples.
@@ -590,6 +673,37 @@ mod tests {
     }
 
     #[test]
+    fn joint_change_detector_sees_a_diagonal_change() {
+        // A 0.65 N step per axis (0.92 N in all) against a 0.5 N threshold: the divergence of
+        // the fast filter from the output peaks below 0.5 N per axis, above it as a vector. The
+        // joint detector tracks, per-axis filters do not.
+        let dt = 1.0 / 60.0;
+        let mut joint = [TwoSpeedLowPass::default(); 2];
+        let mut single = [TwoSpeedLowPass::default(); 2];
+        for _ in 0..60 {
+            two_speed_joint(&mut joint, [0.0, 0.0], 4.0, 0.5, None, 0.5, 0.1, dt);
+            for f in &mut single {
+                f.update(0.0, 4.0, 0.5, 0.5, 0.1, dt);
+            }
+        }
+        let (mut tj, mut ts) = (false, false);
+        for _ in 0..30 {
+            tj |= two_speed_joint(&mut joint, [0.65, 0.65], 4.0, 0.5, None, 0.5, 0.1, dt).1;
+            for f in &mut single {
+                ts |= f.update(0.65, 4.0, 0.5, 0.5, 0.1, dt).1;
+            }
+        }
+        assert!(tj && !ts, "joint {tj}, per axis {ts}");
+        // After 0.5 s the joint output is at the step, the per-axis one still on its way.
+        assert!(
+            (joint[0].value() - 0.65).abs() < 0.03,
+            "{}",
+            joint[0].value()
+        );
+        assert!(single[0].value() < 0.58, "{}", single[0].value());
+    }
+
+    #[test]
     fn radial_deadband_keeps_a_diagonal_above_the_band() {
         // 0.42 N per axis: each axis is inside a 0.5 N band, the magnitude 0.59 N is not.
         assert_eq!(deadband_radial([0.42, -0.42], 0.5), [0.42, -0.42]);
@@ -598,7 +712,8 @@ mod tests {
         assert_eq!(deadband_radial([0.0, 0.49], 0.5), [0.0, 0.0]);
         // Above the band a small cross-axis residual is still cut.
         assert_eq!(deadband_radial([-2.0, 0.1], 0.5), [-2.0, 0.0]);
-        assert_eq!(deadband_radial([0.7, 0.45], 0.5), [0.7, 0.0]);
+        assert_eq!(deadband_radial([0.7, 0.45], 0.5), [0.7, 0.45]);
+        assert_eq!(deadband_radial([0.7, 0.15], 0.5), [0.7, 0.0]);
     }
 
     #[test]

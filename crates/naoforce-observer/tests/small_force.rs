@@ -118,3 +118,31 @@ fn tare_refinement_reduces_the_offset_error_and_keeps_a_push() {
         }
     }
 }
+
+#[test]
+fn one_newton_diagonal_ramps_meet_the_standing_target() {
+    // 0.71 N per axis ramping in over 1 s: per axis the fast filter leads the output by less
+    // than the 0.5 N change threshold, as a vector by more.
+    let mut per_axis = ObserverConfig::default();
+    per_axis.gait.joint_change_detection = false;
+    let mut failed_per_axis = 0;
+    for dir in [[1.0, 1.0], [-1.0, -1.0], [1.0, -1.0], [-1.0, 1.0]] {
+        for seed in 1..=3 {
+            let mut sc = ScenarioConfig::new(ScenarioKind::StandRamp);
+            sc.force_n = 1.0;
+            sc.direction = dir;
+            sc.seed = seed;
+            let (_, s) = run(&ObserverConfig::default(), &sc);
+            assert!(
+                meets_standing_target(&s),
+                "1 N ramp {dir:?} seed {seed}: {:?}",
+                s.axes
+            );
+            failed_per_axis += usize::from(!meets_standing_target(&run(&per_axis, &sc).1));
+        }
+    }
+    assert!(
+        failed_per_axis >= 2,
+        "per-axis change detection failed {failed_per_axis}"
+    );
+}
