@@ -561,6 +561,12 @@ pub struct LandingConfig {
     /// A foot "lands" when its total force rises faster than this from below the contact
     /// threshold, N/s.
     pub rate_threshold_n_s: f64,
+    /// While the gait-cycle average is buffering, a held sample enters it as the average's
+    /// current mean (neutral: the landing phase is left out of the mean) instead of the last
+    /// input before the hold, which replaces the same phase of every step with one value and
+    /// biases the mean. (Not printed by `check-config` while at its default.)
+    #[serde(skip_serializing_if = "is_true")]
+    pub neutral_in_cycle_average: bool,
 }
 
 impl Default for LandingConfig {
@@ -569,6 +575,7 @@ impl Default for LandingConfig {
             enabled: true,
             hold_s: 0.08,
             rate_threshold_n_s: 300.0,
+            neutral_in_cycle_average: true,
         }
     }
 }

@@ -875,10 +875,15 @@ impl Observer {
             };
             let mut avg = [0.0; 2];
             let mut full = true;
+            // A held sample (landing) enters a full average as its current mean: left out.
+            let neutral = hold
+                && cfg.landing.neutral_in_cycle_average
+                && cfg.estimator == EstimatorKind::LowPass;
             for ((a, c), x) in avg.iter_mut().zip(self.cycle.iter_mut()).zip(src) {
                 if let Some(p) = period {
                     c.set_window((p / dt).round() as usize);
                 }
+                let x = if neutral && c.is_full() { c.mean() } else { x };
                 *a = c.push(x);
                 full &= c.is_full();
             }

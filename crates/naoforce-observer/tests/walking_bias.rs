@@ -1,0 +1,62 @@
+//! While stepping, the landing hold must not bias the gait-cycle average
+//! (`landing.neutral_in_cycle_average`): on clean sensors the estimate before the pull is ≈ 0
+//! and the pull is read within a few per cent.
+mod common;
+use common::v5_model;
+use naoforce_observer::keys::InputLayout;
+use naoforce_observer::scenario::{
+    Generator, NoiseConfig, ScenarioConfig, ScenarioKind, sensor_keys,
+};
+use naoforce_observer::{Estimate, Observer, ObserverConfig};
+
+fn run(cfg: &ObserverConfig, sc: &ScenarioConfig) -> Vec<Estimate> {
+    let model = v5_model();
+    let layout = InputLayout::new(&model);
+    let map = layout.column_map(&sensor_keys()).unwrap();
+    let mut joints = model.zero_angles();
+    let mut obs = Observer::new(cfg, model.clone()).unwrap();
+    let mut est = Vec::new();
+    for row in Generator::new(sc, &model).unwrap() {
+        let row = row.unwrap();
+        let values: Vec<Option<f64>> = map
+            .iter()
+            .map(|m| m.and_then(|c| row.sensors.get(c).copied()))
+            .collect();
+        let s = layout.sample(row.time_s, &values, &mut joints).unwrap();
+        est.push(obs.step(&s));
+    }
+    est
+}
+
+fn mean_x(est: &[Estimate], from_s: f64, to_s: f64) -> f64 {
+    let v: Vec<f64> = est
+        .iter()
+        .filter(|e| e.time_s >= from_s && e.time_s < to_s)
+        .map(|e| e.force_raw_x_n)
+        .collect();
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn landing_hold_does_not_bias_the_walking_estimate() {
+    let mut sc = ScenarioConfig::new(ScenarioKind::Stepping);
+    sc.noise = NoiseConfig::none();
+    sc.force_n = 3.0;
+    sc.duration_s = 9.0;
+    let est = run(&ObserverConfig::default(), &sc);
+    // Walking from 1 s, cycle average established by ~3 s, pull (−3 N) from 4 s.
+    let before = mean_x(&est, 2.5, 4.0);
+    let during = mean_x(&est, 6.0, 9.0);
+    assert!(before.abs() < 0.08, "before the pull {before:.3} N");
+    assert!((during + 3.0).abs() < 0.1, "pull read as {during:.3} N");
+    // Holding the last input instead biases the mean (the landing phase of every step is
+    // replaced by the value before it).
+    let mut last = ObserverConfig::default();
+    last.landing.neutral_in_cycle_average = false;
+    let est = run(&last, &sc);
+    let before_last = mean_x(&est, 2.5, 4.0);
+    assert!(
+        before_last.abs() > 2.0 * before.abs().max(0.05),
+        "last-input hold {before_last:.3} N vs neutral {before:.3} N"
+    );
+}
