@@ -567,6 +567,11 @@ pub struct LandingConfig {
     /// biases the mean. (Not printed by `check-config` while at its default.)
     #[serde(skip_serializing_if = "is_true")]
     pub neutral_in_cycle_average: bool,
+    /// The support-foot trigger ignores the foot totals during a landing hold (the impact
+    /// spike would flip it there and back and corrupt the measured gait period). (Not printed
+    /// by `check-config` while at its default.)
+    #[serde(skip_serializing_if = "is_true")]
+    pub freeze_support: bool,
 }
 
 impl Default for LandingConfig {
@@ -576,6 +581,7 @@ impl Default for LandingConfig {
             hold_s: 0.08,
             rate_threshold_n_s: 300.0,
             neutral_in_cycle_average: true,
+            freeze_support: true,
         }
     }
 }

@@ -476,18 +476,6 @@ impl Observer {
             (false, true) => SupportState::Right,
             (false, false) => SupportState::None,
         };
-        let was_right = self.schmitt.is_right();
-        if !self.started {
-            self.schmitt.set_right(right_total > left_total);
-        }
-        let is_right = self.schmitt.update(right_total - left_total);
-        let switched = self.started && is_right != was_right;
-        let support_foot = if is_right {
-            SupportFoot::Right
-        } else {
-            SupportFoot::Left
-        };
-
         // Landing: a foot that had no contact now carries load, or a lightly loaded foot's load
         // jumps (touch-down seen one sample late). A loaded foot whose load rises fast (a push
         // shifting the weight) is not a landing.
@@ -511,6 +499,30 @@ impl Observer {
                 self.hold_until_s = sample.time_s + cfg.landing.hold_s;
             }
         }
+
+        // Support foot (Schmitt trigger). The foot totals during a landing hold carry the impact
+        // spike: they would flip the trigger there and back within a few samples, and such a
+        // bounce corrupts the gait period (and so the cycle average). The trigger is frozen
+        // during the hold and follows the loads after it.
+        let was_right = self.schmitt.is_right();
+        if !self.started {
+            self.schmitt.set_right(right_total > left_total);
+        }
+        let freeze_support = cfg.landing.enabled
+            && cfg.landing.freeze_support
+            && self.started
+            && sample.time_s < self.hold_until_s;
+        let is_right = if freeze_support {
+            was_right
+        } else {
+            self.schmitt.update(right_total - left_total)
+        };
+        let switched = self.started && is_right != was_right;
+        let support_foot = if is_right {
+            SupportFoot::Right
+        } else {
+            SupportFoot::Left
+        };
 
         // Kinematics: everything in the torso frame, then rotated into the ground frame.
         // NAO encoders are quantised: while standing the joints often repeat exactly, and the

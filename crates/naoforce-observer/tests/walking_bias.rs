@@ -60,3 +60,42 @@ fn landing_hold_does_not_bias_the_walking_estimate() {
         "last-input hold {before_last:.3} N vs neutral {before:.3} N"
     );
 }
+
+/// Shortest time between two support-foot switches after `from_s`, s.
+fn shortest_switch_gap(est: &[Estimate], from_s: f64) -> f64 {
+    let mut last: Option<f64> = None;
+    let mut gap = f64::INFINITY;
+    for w in est.windows(2) {
+        if let [a, b] = w
+            && b.time_s >= from_s
+            && a.support_foot != b.support_foot
+        {
+            if let Some(t) = last {
+                gap = gap.min(b.time_s - t);
+            }
+            last = Some(b.time_s);
+        }
+    }
+    gap
+}
+
+#[test]
+fn landing_spike_does_not_flip_the_support_foot() {
+    // A lateral pull while stepping: the landing foot's impact spike can exceed the other
+    // foot's load for a sample or two. Steps are 0.5 s apart.
+    let mut bounced_without = 0;
+    for seed in 1..=3 {
+        let mut sc = ScenarioConfig::new(ScenarioKind::Stepping);
+        sc.force_n = 2.0;
+        sc.direction = [0.0, -1.0];
+        sc.seed = seed;
+        sc.duration_s = 8.0;
+        let est = run(&ObserverConfig::default(), &sc);
+        let gap = shortest_switch_gap(&est, 2.0);
+        assert!(gap > 0.3, "seed {seed}: switches {gap:.3} s apart");
+        let mut off = ObserverConfig::default();
+        off.landing.freeze_support = false;
+        bounced_without += usize::from(shortest_switch_gap(&run(&off, &sc), 2.0) < 0.1);
+    }
+    assert!(bounced_without >= 1, "no bounce without the freeze");
+}
