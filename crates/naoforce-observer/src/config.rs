@@ -473,7 +473,8 @@ pub struct GaitConfig {
     pub transition_s: f64,
     /// While standing and steady, the steady cutoff narrows further, geometrically from
     /// `standing_steady_cutoff_hz` to this over `settle_s` of steady time (a change resets it);
-    /// equal to `standing_steady_cutoff_hz` turns it off, Hz. (Not printed by `check-config`
+    /// equal to `standing_steady_cutoff_hz` turns it off, and so does a single-speed filter
+    /// (`standing_steady_cutoff_hz >= standing_cutoff_hz`), Hz. (Not printed by `check-config`
     /// while at its default.)
     #[serde(skip_serializing_if = "is_default_settled_cutoff")]
     pub standing_settled_cutoff_hz: f64,

@@ -204,9 +204,15 @@ impl Cutoffs {
             span: (ln_standing - ln_walking).abs(),
             ln_ratio_standing: (g.standing_steady_cutoff_hz / g.standing_cutoff_hz).ln(),
             ln_ratio_walking: (g.walking_steady_cutoff_hz / g.walking_cutoff_hz).ln(),
-            ln_settle_standing: (g.standing_settled_cutoff_hz / g.standing_steady_cutoff_hz)
-                .ln()
-                .min(0.0),
+            // Settling refines the two-speed filter's steady phase: off when that is off
+            // (steady = response cutoff, as in the paper variant).
+            ln_settle_standing: if g.standing_steady_cutoff_hz < g.standing_cutoff_hz {
+                (g.standing_settled_cutoff_hz / g.standing_steady_cutoff_hz)
+                    .ln()
+                    .min(0.0)
+            } else {
+                0.0
+            },
         }
     }
 }
