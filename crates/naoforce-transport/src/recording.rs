@@ -28,11 +28,12 @@ pub const TIME_COLUMN: &str = "time_s";
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
     /// The file could not be opened, read or written.
-    #[error("{source_name}: {source}")]
+    /// (The I/O error is part of the message, not a separate `source()`, so that an error
+    /// chain printed with `{:#}` does not repeat it.)
+    #[error("{source_name}: {error}")]
     Io {
         source_name: String,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A line of the file is malformed.
     #[error("{source_name}:{line}: {message}")]
@@ -163,7 +164,7 @@ impl Recording {
     pub fn read(mut reader: impl BufRead, source_name: &str) -> Result<Self, RecordingError> {
         let io_err = |source| RecordingError::Io {
             source_name: source_name.to_string(),
-            source,
+            error: source,
         };
         let mut metadata = Vec::new();
         let mut keys: Option<Vec<String>> = None;
@@ -308,7 +309,7 @@ impl Recording {
         let name = path.display().to_string();
         let file = std::fs::File::open(path).map_err(|source| RecordingError::Io {
             source_name: name.clone(),
-            source,
+            error: source,
         })?;
         Self::read(std::io::BufReader::with_capacity(1 << 16, file), &name)
     }
@@ -440,7 +441,7 @@ impl RecordingWriter<std::fs::File> {
         let name = path.display().to_string();
         let file = std::fs::File::create(path).map_err(|source| RecordingError::Io {
             source_name: name.clone(),
-            source,
+            error: source,
         })?;
         Self::with_name(file, &name, metadata, keys)
     }
@@ -505,7 +506,7 @@ impl<W: Write> RecordingWriter<W> {
     fn io_err(&self, source: std::io::Error) -> RecordingError {
         RecordingError::Io {
             source_name: self.name.clone(),
-            source,
+            error: source,
         }
     }
 

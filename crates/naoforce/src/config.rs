@@ -121,8 +121,8 @@ impl UrdfSource {
                 naoforce_kinematics::RobotModel::from_urdf_str(xml, name)
                     .with_context(|| format!("failed to load built-in URDF {name}"))
             }
-            UrdfSource::File(path) => naoforce_kinematics::RobotModel::from_urdf_file(path)
-                .with_context(|| format!("failed to load URDF {}", path.display())),
+            // The kinematics errors already name the file.
+            UrdfSource::File(path) => Ok(naoforce_kinematics::RobotModel::from_urdf_file(path)?),
         }
     }
 }

@@ -83,9 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // RecordingError names the file (and line).
     let recording =
         Recording::from_path(&args.recording).context("failed to read the recording")?;
-    for w in recording.warnings() {
-        tracing::warn!("{w}");
-    }
+    // (The reader has already logged its warnings, e.g. a truncated last line.)
     let addr = parse_listen(&args.listen)?;
     let options = ReplayOptions {
         speed: args.speed,
