@@ -151,15 +151,15 @@ struct GaitOnset {
     ref_measured: f64,
     ref_model: f64,
     have_ref: bool,
-    confirm_n: u32,
     release: f64,
 }
 
 /// The model ZMP must explain at least this share of the measured lateral load shift for a
 /// support switch to count as a gait onset (0.5: more CoM motion than push).
 const ONSET_MODEL_SHARE: f64 = 0.5;
-/// Samples after which a load shift the CoM does not explain is released as a push.
-const ONSET_PUSH_SAMPLES: u32 = 3;
+/// Time after which a load shift the CoM does not explain is released as a push, s (the third
+/// sample at 60 Hz).
+const ONSET_PUSH_S: f64 = 0.03;
 /// Time constant of the idle reference of the lateral ZMP positions, s.
 const ONSET_REF_TAU_S: f64 = 0.5;
 
@@ -1054,20 +1054,18 @@ impl Observer {
             o.held_m = last_out_m;
             o.sum_measured = 0.0;
             o.sum_model = 0.0;
-            o.confirm_n = 0;
         }
         if o.phase == OnsetPhase::Confirming {
             if let Some((m, k)) = lateral {
                 o.sum_measured += m - o.ref_measured;
                 o.sum_model += k - o.ref_model;
             }
-            o.confirm_n += 1;
             let gait = o.sum_measured * o.sum_model > 0.0
                 && o.sum_model.abs() >= ONSET_MODEL_SHARE * o.sum_measured.abs();
-            // A push shows at once (the CoP jumps, the CoM stays): released after a few
-            // samples; a gait onset must hold up over the whole window.
+            // A push shows at once (the CoP jumps, the CoM stays): released after 30 ms; a
+            // gait onset must hold up over the whole window.
             let decided = now_s - o.start_s >= cfg.onset_confirm_s
-                || (!gait && o.confirm_n >= ONSET_PUSH_SAMPLES);
+                || (!gait && now_s - o.start_s >= ONSET_PUSH_S);
             if !decided {
                 return (o.held_m, true);
             }

@@ -215,6 +215,29 @@ fn print_sweep_table() {
             }
         }
     }
+    // Another sample rate (the sim sessions include 100 Hz).
+    for (kind, mag) in [
+        (ScenarioKind::StandStep, 1.0),
+        (ScenarioKind::StandStep, 3.0),
+        (ScenarioKind::StandRamp, 1.0),
+        (ScenarioKind::Sway, 0.0),
+        (ScenarioKind::Stepping, 3.0),
+    ] {
+        for (dname, dir) in DIRS {
+            for seed in [1, 2] {
+                let mut sc = ScenarioConfig::new(kind);
+                sc.rate_hz = 100.0;
+                sc.force_n = mag;
+                sc.direction = dir;
+                sc.seed = seed;
+                case(
+                    format!("{} {mag} N @100 Hz", kind.name()),
+                    format!("{} {mag} N {dname} seed {seed} @100 Hz", kind.name()),
+                    sc,
+                );
+            }
+        }
+    }
     for gait_hz in [0.8, 1.25] {
         for seed in SEEDS {
             let mut sc = ScenarioConfig::new(ScenarioKind::Stepping);
