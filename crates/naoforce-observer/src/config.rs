@@ -266,6 +266,7 @@ impl ObserverConfig {
             self.gait.standing_settled_cutoff_hz,
         )?;
         nonneg("gait.settle_s", self.gait.settle_s)?;
+        nonneg("gait.switch_transfer_n", self.gait.switch_transfer_n)?;
         nonneg("tare.refine_until_s", self.tare.refine_until_s)?;
         pos(
             "gait.standing_steady_cutoff_hz",
@@ -481,6 +482,13 @@ pub struct GaitConfig {
     /// See `standing_settled_cutoff_hz`, s.
     #[serde(skip_serializing_if = "is_default_settle")]
     pub settle_s: f64,
+    /// A support switch counts for the gait mode once the load difference between the feet
+    /// has reached this (a real weight transfer; the ±2 N support trigger also flips on sensor
+    /// noise when both feet carry about the same), N. 0 (default) counts every switch: 10 N
+    /// helped a 100 Hz lateral push but cost a sway case in the sweep (docs/observer.md).
+    /// (Not printed by `check-config` while at its default.)
+    #[serde(skip_serializing_if = "is_default_transfer")]
+    pub switch_transfer_n: f64,
     /// One change detector on the force vector (`|Δ(F_x, F_y)|` against
     /// `change_threshold_n`) instead of one per axis: a diagonal change is detected like an
     /// axis-aligned one. (Not printed by `check-config` while at its default.)
@@ -500,6 +508,13 @@ pub struct GaitConfig {
 
 /// Default of [`GaitConfig::standing_settled_cutoff_hz`], Hz.
 pub const DEFAULT_SETTLED_CUTOFF_HZ: f64 = 0.25;
+/// Default of [`GaitConfig::switch_transfer_n`], N (every switch counts).
+pub const DEFAULT_SWITCH_TRANSFER_N: f64 = 0.0;
+
+fn is_default_transfer(v: &f64) -> bool {
+    *v == DEFAULT_SWITCH_TRANSFER_N
+}
+
 /// Default of [`GaitConfig::settle_s`], s.
 pub const DEFAULT_SETTLE_S: f64 = 2.0;
 /// Default of [`TareConfig::refine_until_s`], s.
@@ -544,6 +559,7 @@ impl Default for GaitConfig {
             transition_s: 0.5,
             standing_settled_cutoff_hz: DEFAULT_SETTLED_CUTOFF_HZ,
             settle_s: DEFAULT_SETTLE_S,
+            switch_transfer_n: DEFAULT_SWITCH_TRANSFER_N,
             joint_change_detection: true,
             onset_hold: true,
             onset_confirm_s: DEFAULT_ONSET_CONFIRM_S,

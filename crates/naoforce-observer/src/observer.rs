@@ -160,6 +160,9 @@ const ONSET_MODEL_SHARE: f64 = 0.5;
 /// Time after which a load shift the CoM does not explain is released as a push, s (the third
 /// sample at 60 Hz).
 const ONSET_PUSH_S: f64 = 0.03;
+/// A weight shift putting this share of the weight more on one foot than on the other starts
+/// the gait-onset check like a support switch does.
+const ONSET_SHIFT_FRACTION: f64 = 0.2;
 /// Time constant of the idle reference of the lateral ZMP positions, s.
 const ONSET_REF_TAU_S: f64 = 0.5;
 
@@ -271,6 +274,11 @@ pub struct Observer {
     mass_kg: f64,
     schmitt: SchmittTrigger,
     gait: GaitDetector,
+    /// A support switch waiting for its load transfer to count as a step.
+    switch_pending: bool,
+    /// A weight shift has started the onset check and the feet have not come back within
+    /// half of `ONSET_SHIFT_FRACTION` of the weight since.
+    transferred: bool,
     tare: Tare,
     low_pass: [TwoSpeedLowPass; 2],
     g_eff: LowPass,
@@ -322,6 +330,8 @@ impl Observer {
             mass_kg,
             schmitt: SchmittTrigger::new(config.support.threshold_n),
             gait: GaitDetector::new(),
+            switch_pending: false,
+            transferred: false,
             tare: Tare {
                 load_scale: 1.0,
                 ..Tare::default()
@@ -373,6 +383,8 @@ impl Observer {
     pub fn reset(&mut self) {
         self.schmitt = SchmittTrigger::new(self.config.support.threshold_n);
         self.gait = GaitDetector::new();
+        self.switch_pending = false;
+        self.transferred = false;
         self.tare = Tare {
             load_scale: 1.0,
             ..Tare::default()
@@ -710,9 +722,31 @@ impl Observer {
         }
 
         // Gait mode and cutoff (moved geometrically, so the hand-over makes no spike).
+        // A switch counts as a step once the load has really moved to the new support foot
+        // (|R − L| ≥ `switch_transfer_n`): a flip of the ±2 N trigger by sensor noise, with the
+        // feet loaded almost equally, is not a step.
+        if switched {
+            self.switch_pending = true;
+        }
+        let diff_n = (right_total - left_total).abs();
+        let confirmed = self.switch_pending && diff_n >= cfg.gait.switch_transfer_n;
+        // The load moving onto one foot (a weight shift, with or without a switch: the first
+        // shift of a gait may go onto the foot the trigger already names).
+        // Hysteresis: armed again only once the feet are back within half of it (a push that
+        // holds the load difference near the threshold does not retrigger).
+        let shift_n = ONSET_SHIFT_FRACTION * self.mass_kg * g;
+        let transfer_rise = diff_n >= shift_n && !self.transferred;
+        if transfer_rise {
+            self.transferred = true;
+        } else if diff_n < 0.5 * shift_n {
+            self.transferred = false;
+        }
+        if confirmed {
+            self.switch_pending = false;
+        }
         let walking_detected = self.gait.update(
             sample.time_s,
-            switched,
+            confirmed,
             cfg.gait.window_s,
             cfg.gait.switches_to_walk,
         );
@@ -935,7 +969,7 @@ impl Observer {
                 self.last_out_m,
                 sample.time_s,
                 dt,
-                switched && gait_mode == GaitMode::Standing,
+                (switched || transfer_rise) && gait_mode == GaitMode::Standing,
                 gait_mode == GaitMode::Walking,
                 lateral,
                 filtered,
@@ -1017,7 +1051,8 @@ impl Observer {
         est
     }
 
-    /// One step of the gait-onset hold. `lateral` = (measured, model) lateral ZMP (ground
+    /// One step of the gait-onset hold (triggered by a support switch or a weight shift onto
+    /// one foot while standing). `lateral` = (measured, model) lateral ZMP (ground
     /// frame, m); `live` the output so far; `cycle` the cycle average and its blend weight.
     /// Returns the output and whether the hold is active.
     #[allow(clippy::too_many_arguments)]

@@ -114,3 +114,20 @@ fn lateral_push_while_standing_is_not_taken_for_a_gait_onset() {
         }
     }
 }
+
+#[test]
+fn first_weight_shift_of_a_sway_is_no_force() {
+    // The first shift may go onto the foot the support trigger already names (no switch):
+    // the weight shift itself starts the onset check. Before it, seeds 1–5 at 1 Hz had 7
+    // samples with |F| > 0.5 N; the sway target is < 5 % of samples.
+    let mut total = 0;
+    for seed in 1..=5 {
+        let mut sc = ScenarioConfig::new(ScenarioKind::Sway);
+        sc.seed = seed;
+        sc.duration_s = 8.0;
+        let (_, s) = run(&ObserverConfig::default(), &sc);
+        assert!(s.no_force_detection_pct < 5.0, "seed {seed}");
+        total += s.no_force_detections;
+    }
+    assert!(total <= 3, "{total} samples with |F| > 0.5 N");
+}
