@@ -138,8 +138,7 @@ pub struct ObserverConfig {
     /// Decide with the magnitude `|(F_x, F_y)|` whether a force is reported (true), instead of
     /// each axis alone: a small diagonal pull (e.g. 0.42 N per axis, 0.59 N in all) is then not
     /// cut, and the deadband agrees with the `|F| > 0.5 N` detection criterion (see
-    /// `pipeline::deadband_radial`). (Not printed by `check-config` while at its default.)
-    #[serde(skip_serializing_if = "is_true")]
+    /// `pipeline::deadband_radial`).
     pub deadband_radial: bool,
     /// Sample period assumed when consecutive sample times are unusable, s.
     pub nominal_period_s: f64,
@@ -421,8 +420,7 @@ pub struct TareConfig {
     /// After `duration_s` the offset is applied and then refined (running mean over more
     /// still samples) until this much still time, as long as nothing changes (no push seen by
     /// the two-speed filter, output within half the deadband); `<= duration_s` turns
-    /// it off, s. (Not printed by `check-config` while at its default.)
-    #[serde(skip_serializing_if = "is_default_refine")]
+    /// it off, s.
     pub refine_until_s: f64,
 }
 
@@ -475,34 +473,27 @@ pub struct GaitConfig {
     /// While standing and steady, the steady cutoff narrows further, geometrically from
     /// `standing_steady_cutoff_hz` to this over `settle_s` of steady time (a change resets it);
     /// equal to `standing_steady_cutoff_hz` turns it off, and so does a single-speed filter
-    /// (`standing_steady_cutoff_hz >= standing_cutoff_hz`), Hz. (Not printed by `check-config`
-    /// while at its default.)
-    #[serde(skip_serializing_if = "is_default_settled_cutoff")]
+    /// (`standing_steady_cutoff_hz >= standing_cutoff_hz`), Hz.
     pub standing_settled_cutoff_hz: f64,
     /// See `standing_settled_cutoff_hz`, s.
-    #[serde(skip_serializing_if = "is_default_settle")]
     pub settle_s: f64,
     /// A support switch counts for the gait mode once the load difference between the feet
     /// has reached this (a real weight transfer; the ±2 N support trigger also flips on sensor
     /// noise when both feet carry about the same), N. 0 (default) counts every switch: 10 N
     /// helped a 100 Hz lateral push but cost a sway case in the sweep (docs/observer.md).
-    /// (Not printed by `check-config` while at its default.)
-    #[serde(skip_serializing_if = "is_default_transfer")]
+    ///
     pub switch_transfer_n: f64,
     /// One change detector on the force vector (`|Δ(F_x, F_y)|` against
     /// `change_threshold_n`) instead of one per axis: a diagonal change is detected like an
-    /// axis-aligned one. (Not printed by `check-config` while at its default.)
-    #[serde(skip_serializing_if = "is_true")]
+    /// axis-aligned one.
     pub joint_change_detection: bool,
     /// Gait-onset hold (mode `"auto"` only): at a support switch while standing, the output is
     /// held for `onset_confirm_s`; if the lateral load shift is explained by the CoM's own
     /// motion (model ZMP moving with the measured one: a step starts, not a push), the hold
     /// goes on until the gait-cycle average has taken over (or `window_s` without walking), then
-    /// hands over without a jump. (Not printed by `check-config` while at its default.)
-    #[serde(skip_serializing_if = "is_true")]
+    /// hands over without a jump.
     pub onset_hold: bool,
     /// Time the onset hold watches the load shift before deciding gait vs. push, s.
-    #[serde(skip_serializing_if = "is_default_onset_confirm")]
     pub onset_confirm_s: f64,
 }
 
@@ -511,37 +502,13 @@ pub const DEFAULT_SETTLED_CUTOFF_HZ: f64 = 0.25;
 /// Default of [`GaitConfig::switch_transfer_n`], N (every switch counts).
 pub const DEFAULT_SWITCH_TRANSFER_N: f64 = 0.0;
 
-fn is_default_transfer(v: &f64) -> bool {
-    *v == DEFAULT_SWITCH_TRANSFER_N
-}
-
 /// Default of [`GaitConfig::settle_s`], s.
 pub const DEFAULT_SETTLE_S: f64 = 2.0;
 /// Default of [`TareConfig::refine_until_s`], s.
 pub const DEFAULT_TARE_REFINE_UNTIL_S: f64 = 1.5;
 
-fn is_default_settled_cutoff(v: &f64) -> bool {
-    *v == DEFAULT_SETTLED_CUTOFF_HZ
-}
-
-fn is_default_settle(v: &f64) -> bool {
-    *v == DEFAULT_SETTLE_S
-}
-
-fn is_default_refine(v: &f64) -> bool {
-    *v == DEFAULT_TARE_REFINE_UNTIL_S
-}
-
 /// Default of [`GaitConfig::onset_confirm_s`], s.
 pub const DEFAULT_ONSET_CONFIRM_S: f64 = 0.2;
-
-fn is_true(v: &bool) -> bool {
-    *v
-}
-
-fn is_default_onset_confirm(v: &f64) -> bool {
-    *v == DEFAULT_ONSET_CONFIRM_S
-}
 
 impl Default for GaitConfig {
     fn default() -> Self {
@@ -581,13 +548,10 @@ pub struct LandingConfig {
     /// While the gait-cycle average is buffering, a held sample enters it as the average's
     /// current mean (neutral: the landing phase is left out of the mean) instead of the last
     /// input before the hold, which replaces the same phase of every step with one value and
-    /// biases the mean. (Not printed by `check-config` while at its default.)
-    #[serde(skip_serializing_if = "is_true")]
+    /// biases the mean.
     pub neutral_in_cycle_average: bool,
     /// The support-foot trigger ignores the foot totals during a landing hold (the impact
-    /// spike would flip it there and back and corrupt the measured gait period). (Not printed
-    /// by `check-config` while at its default.)
-    #[serde(skip_serializing_if = "is_true")]
+    /// spike would flip it there and back and corrupt the measured gait period).
     pub freeze_support: bool,
 }
 
