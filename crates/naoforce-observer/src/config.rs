@@ -229,6 +229,19 @@ impl ObserverConfig {
             "support.contact_threshold_n",
             self.support.contact_threshold_n,
         )?;
+        for (i, v) in self
+            .imu
+            .accelerometer_offset_m_s2
+            .iter()
+            .chain(self.imu.angle_offset_rad.iter())
+            .enumerate()
+        {
+            if !v.is_finite() {
+                return Err(format!(
+                    "imu offsets must be finite numbers (entry {i} of accelerometer_offset_m_s2 then angle_offset_rad), got {v}"
+                ));
+            }
+        }
         for (i, s) in self
             .imu
             .accelerometer_sign
@@ -366,6 +379,11 @@ pub struct ImuConfig {
     pub accelerometer_sign: [f64; 3],
     /// Per-axis factor for the gyroscope. NAO V5: `[1, 1, -1]` (the default); V6: `[1, 1, 1]`.
     pub gyroscope_sign: [f64; 3],
+    /// Per-unit calibration (robot files, not the shipped layers): bias of the raw
+    /// accelerometer reading, subtracted before the sign is applied, m/s².
+    pub accelerometer_offset_m_s2: [f64; 3],
+    /// Per-unit calibration: bias of the raw AngleX/AngleY readings, subtracted, rad.
+    pub angle_offset_rad: [f64; 2],
 }
 
 impl Default for ImuConfig {
@@ -373,7 +391,28 @@ impl Default for ImuConfig {
         Self {
             accelerometer_sign: [-1.0, 1.0, -1.0],
             gyroscope_sign: [1.0, 1.0, -1.0],
+            accelerometer_offset_m_s2: [0.0; 3],
+            angle_offset_rad: [0.0; 2],
         }
+    }
+}
+
+impl ImuConfig {
+    /// The raw accelerometer reading with its calibrated bias removed (still in raw axes/signs).
+    pub fn corrected_accelerometer(&self, raw: [f64; 3]) -> [f64; 3] {
+        [
+            raw[0] - self.accelerometer_offset_m_s2[0],
+            raw[1] - self.accelerometer_offset_m_s2[1],
+            raw[2] - self.accelerometer_offset_m_s2[2],
+        ]
+    }
+
+    /// AngleX (roll) and AngleY (pitch) with their calibrated bias removed, rad.
+    pub fn corrected_tilt(&self, angle_x_rad: f64, angle_y_rad: f64) -> (f64, f64) {
+        (
+            angle_x_rad - self.angle_offset_rad[0],
+            angle_y_rad - self.angle_offset_rad[1],
+        )
     }
 }
 

@@ -437,8 +437,12 @@ impl Observer {
         }
 
         // IMU path.
-        let tilt = torso_tilt(sample.angle_rad[0], sample.angle_rad[1]);
-        let acc = imu_acceleration(sample.accelerometer, cfg.imu.accelerometer_sign, &tilt, g);
+        let (angle_x, angle_y) = cfg
+            .imu
+            .corrected_tilt(sample.angle_rad[0], sample.angle_rad[1]);
+        let accelerometer = cfg.imu.corrected_accelerometer(sample.accelerometer);
+        let tilt = torso_tilt(angle_x, angle_y);
+        let acc = imu_acceleration(accelerometer, cfg.imu.accelerometer_sign, &tilt, g);
         // Effective gravity g + z̈ (the vertical ground force is M·(g + z̈)), low-passed.
         let g_eff = if cfg.model.vertical_acceleration {
             let raw = (g + acc[2]).clamp(0.5 * g, 1.5 * g);
@@ -691,7 +695,7 @@ impl Observer {
                             self.anchor_right,
                             (left_total, left_cop),
                             (right_total, right_cop),
-                            sample.accelerometer,
+                            accelerometer,
                             cfg.imu.accelerometer_sign,
                         );
                     }
