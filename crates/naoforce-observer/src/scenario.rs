@@ -168,17 +168,9 @@ pub fn sensor_keys() -> Vec<String> {
     keys
 }
 
-/// FSR cell positions (x, y) in each foot's sole frame, m (left FL, FR, RL, RR, right …).
-const FSR_POS: [[f64; 2]; 8] = [
-    [0.07025, 0.0299],
-    [0.07025, -0.0231],
-    [-0.03025, 0.0299],
-    [-0.02965, -0.0191],
-    [0.07025, 0.0231],
-    [0.07025, -0.0299],
-    [-0.03025, 0.0191],
-    [-0.02965, -0.0299],
-];
+/// FSR cell positions (x, y) in each foot's sole frame, m (left FL, FR, RL, RR, right …): the
+/// published table, the same one the observer's configuration defaults to.
+const FSR_POS: [[f64; 2]; 8] = crate::config::DEFAULT_FSR_POSITIONS_M;
 
 /// Accelerometer position in the torso frame, m (Aldebaran IMU table).
 const IMU_IN_TORSO_M: [f64; 3] = [-0.008, 0.00606, 0.027];
