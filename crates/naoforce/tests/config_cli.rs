@@ -1,43 +1,10 @@
 //! `naoforce check-config`: the merged result on stdout, every error as one line on stderr.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod cli_support;
+use cli_support::{naoforce, one_line_error, repo, tmpdir};
 
-fn naoforce(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_naoforce"))
-        .args(args)
-        .env_remove("NAOFORCE_LOG")
-        .output()
-        .expect("run naoforce")
-}
-
-fn repo_file(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(rel)
-}
-
-fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("naoforce-config-cli-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Exit status 1 and exactly one stderr line starting with `naoforce: error: `.
-fn one_line_error(out: &Output) -> String {
-    assert!(
-        !out.status.success(),
-        "expected failure, stdout: {}",
-        String::from_utf8_lossy(&out.stdout)
-    );
-    let err = String::from_utf8(out.stderr.clone()).unwrap();
-    let lines: Vec<&str> = err.lines().collect();
-    assert_eq!(lines.len(), 1, "stderr: {err}");
-    assert!(lines[0].starts_with("naoforce: error: "), "stderr: {err}");
-    assert!(out.stdout.is_empty());
-    lines[0].to_string()
-}
+use std::path::Path;
+use std::process::Output;
 
 fn merged(out: &Output) -> toml::Table {
     assert!(
@@ -61,11 +28,11 @@ fn get<'a>(t: &'a toml::Table, path: &[&str]) -> &'a toml::Value {
 fn shipped_files_load_and_differ_in_the_accelerometer_signs() {
     let v5 = merged(&naoforce(&[
         "check-config",
-        repo_file("config/nao-v5.toml").to_str().unwrap(),
+        repo("config/nao-v5.toml").to_str().unwrap(),
     ]));
     let v6 = merged(&naoforce(&[
         "check-config",
-        repo_file("config/nao-v6.toml").to_str().unwrap(),
+        repo("config/nao-v6.toml").to_str().unwrap(),
     ]));
     let builtin_v5 = merged(&naoforce(&["check-config", "nao-v5"]));
     assert_eq!(v5, builtin_v5, "the built-in layer is the shipped file");
@@ -87,7 +54,7 @@ fn shipped_files_load_and_differ_in_the_accelerometer_signs() {
 fn example_robot_layer_overrides_only_its_keys() {
     let out = naoforce(&[
         "check-config",
-        repo_file("config/example-robot.toml").to_str().unwrap(),
+        repo("config/example-robot.toml").to_str().unwrap(),
         "--with-model",
     ]);
     let robot = merged(&out);
@@ -256,7 +223,7 @@ fn docs_name_every_config_key() {
             }
         }
     }
-    let docs = std::fs::read_to_string(repo_file("docs/configuration.md")).unwrap();
+    let docs = std::fs::read_to_string(repo("docs/configuration.md")).unwrap();
     let t = merged(&naoforce(&["check-config", "nao-v5"]));
     let mut keys = Vec::new();
     leaves("", &t, &mut keys);
@@ -283,7 +250,7 @@ fn docs_defaults_match_the_built_in_values() {
         }
         Some(v)
     }
-    let docs = std::fs::read_to_string(repo_file("docs/configuration.md")).unwrap();
+    let docs = std::fs::read_to_string(repo("docs/configuration.md")).unwrap();
     let t = merged(&naoforce(&["check-config", "nao-v5"]));
     let mut checked = 0;
     for line in docs.lines().filter(|l| l.starts_with("| `")) {
@@ -327,7 +294,7 @@ fn docs_defaults_match_the_built_in_values() {
 fn paper_layer_is_the_paper_preset() {
     let t = merged(&naoforce(&[
         "check-config",
-        repo_file("config/paper-nao-v5.toml").to_str().unwrap(),
+        repo("config/paper-nao-v5.toml").to_str().unwrap(),
     ]));
     let observer: naoforce_observer::ObserverConfig = t["observer"].clone().try_into().unwrap();
     let base = merged(&naoforce(&["check-config", "nao-v5"]));

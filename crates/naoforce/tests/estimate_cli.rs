@@ -1,51 +1,13 @@
 //! `naoforce estimate` on recorded sessions: one row per input row, score with --truth, the SVG
 //! figure, and one-line errors for missing columns and malformed files.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod cli_support;
+use cli_support::{naoforce, ok, one_line_error, repo, tmpdir};
 
-fn naoforce(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_naoforce"))
-        .args(args)
-        .env_remove("NAOFORCE_LOG")
-        .output()
-        .expect("run naoforce")
-}
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(rel)
-}
+use std::path::PathBuf;
 
 fn sim(name: &str) -> PathBuf {
     repo(&format!("tests/data/sim/{name}"))
-}
-
-fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("naoforce-estimate-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "status {:?}, stderr: {}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
-
-fn one_line_error(out: &Output) -> String {
-    assert!(!out.status.success());
-    let err = String::from_utf8(out.stderr.clone()).unwrap();
-    let lines: Vec<&str> = err.lines().collect();
-    assert_eq!(lines.len(), 1, "stderr: {err}");
-    assert!(lines[0].starts_with("naoforce: error: "), "{err}");
-    lines[0].to_string()
 }
 
 /// Data lines of a CSV (no `#` lines, no header).

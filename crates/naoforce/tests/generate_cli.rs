@@ -1,38 +1,10 @@
 //! `naoforce generate`: sessions in the sim layout, deterministic per seed, that `estimate`
 //! and `score` process end to end.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod cli_support;
+use cli_support::{naoforce, ok, repo, tmpdir};
 
-fn naoforce(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_naoforce"))
-        .args(args)
-        .env_remove("NAOFORCE_LOG")
-        .output()
-        .expect("run naoforce")
-}
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(rel)
-}
-
-fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("naoforce-generate-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
+use std::path::Path;
 
 fn header(text: &str) -> &str {
     text.lines().find(|l| !l.starts_with('#')).unwrap()

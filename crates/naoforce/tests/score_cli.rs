@@ -1,22 +1,9 @@
 //! `naoforce score`: the figures of hand-made estimate/truth pairs.
 
+mod cli_support;
+use cli_support::{naoforce, tmpdir};
+
 use std::path::PathBuf;
-use std::process::{Command, Output};
-
-fn naoforce(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_naoforce"))
-        .args(args)
-        .env_remove("NAOFORCE_LOG")
-        .output()
-        .expect("run naoforce")
-}
-
-fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("naoforce-score-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// 10 s at 10 Hz: true −2 N from 3 s; the estimate reaches −1.9 N after 0.5 s (a ramp), with
 /// a 0.7 N blip at 1.0 s.
