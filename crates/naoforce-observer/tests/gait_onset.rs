@@ -2,34 +2,13 @@
 //! first steps start, and a push that shifts the load between the feet is not mistaken for a
 //! gait onset.
 mod common;
-use common::v5_model;
-use naoforce_observer::keys::InputLayout;
-use naoforce_observer::scenario::{
-    Generator, ScenarioConfig, ScenarioKind, TRUTH_COLUMNS, sensor_keys,
-};
+use common::run_generated;
+use naoforce_observer::scenario::{ScenarioConfig, ScenarioKind};
 use naoforce_observer::score::{ForceSeries, Score, score};
-use naoforce_observer::{Estimate, Observer, ObserverConfig, QualityFlags};
+use naoforce_observer::{Estimate, ObserverConfig, QualityFlags};
 
 fn run(cfg: &ObserverConfig, sc: &ScenarioConfig) -> (Vec<Estimate>, Score) {
-    let model = v5_model();
-    let layout = InputLayout::new(&model);
-    let map = layout.column_map(&sensor_keys()).unwrap();
-    let tx = TRUTH_COLUMNS.iter().position(|c| *c == "fext_x_N").unwrap();
-    let ty = TRUTH_COLUMNS.iter().position(|c| *c == "fext_y_N").unwrap();
-    let mut joints = model.zero_angles();
-    let mut obs = Observer::new(cfg, model.clone()).unwrap();
-    let mut est = Vec::new();
-    let mut truth = ForceSeries::default();
-    for row in Generator::new(sc, &model).unwrap() {
-        let row = row.unwrap();
-        let values: Vec<Option<f64>> = map
-            .iter()
-            .map(|m| m.and_then(|c| row.sensors.get(c).copied()))
-            .collect();
-        let s = layout.sample(row.time_s, &values, &mut joints).unwrap();
-        est.push(obs.step(&s));
-        truth.push(row.time_s, row.truth[tx], row.truth[ty]);
-    }
+    let (est, truth) = run_generated(cfg, sc).unwrap();
     let s = score(&ForceSeries::from_estimates(&est), &truth);
     (est, s)
 }

@@ -5,39 +5,10 @@
 //! (`NAOFORCE_SWEEP_ROWS=1` also prints one row per case; `NAOFORCE_SWEEP_VARIANT=kalman` the
 //! Kalman estimator).
 mod common;
-use common::v5_model;
-use naoforce_observer::keys::InputLayout;
-use naoforce_observer::scenario::{
-    Generator, ScenarioConfig, ScenarioKind, TRUTH_COLUMNS, sensor_keys,
-};
+use common::run_generated;
+use naoforce_observer::ObserverConfig;
+use naoforce_observer::scenario::{ScenarioConfig, ScenarioKind};
 use naoforce_observer::score::{ForceSeries, Score, score};
-use naoforce_observer::{Estimate, Observer, ObserverConfig};
-
-/// `Err` when the generator cannot produce the scenario (e.g. no leg solution for a lean).
-fn run(cfg: &ObserverConfig, sc: &ScenarioConfig) -> Result<(Vec<Estimate>, ForceSeries), String> {
-    let model = v5_model();
-    let layout = InputLayout::new(&model);
-    let map = layout
-        .column_map(&sensor_keys())
-        .expect("generator has every key");
-    let tx = TRUTH_COLUMNS.iter().position(|c| *c == "fext_x_N").unwrap();
-    let ty = TRUTH_COLUMNS.iter().position(|c| *c == "fext_y_N").unwrap();
-    let mut joints = model.zero_angles();
-    let mut obs = Observer::new(cfg, model.clone()).unwrap();
-    let mut est = Vec::new();
-    let mut truth = ForceSeries::default();
-    for row in Generator::new(sc, &model).map_err(|e| e.to_string())? {
-        let row = row.map_err(|e| e.to_string())?;
-        let values: Vec<Option<f64>> = map
-            .iter()
-            .map(|m| m.and_then(|c| row.sensors.get(c).copied()))
-            .collect();
-        let s = layout.sample(row.time_s, &values, &mut joints).unwrap();
-        est.push(obs.step(&s));
-        truth.push(row.time_s, row.truth[tx], row.truth[ty]);
-    }
-    Ok((est, truth))
-}
 
 const DIRS: [(&str, [f64; 2]); 8] = [
     ("+x", [1.0, 0.0]),
@@ -131,7 +102,7 @@ fn print_sweep_table() {
     let mut failures = Vec::new();
     let mut skipped = Vec::new();
     let mut case = |group: String, name: String, sc: ScenarioConfig| {
-        let (est, truth) = match run(&cfg, &sc) {
+        let (est, truth) = match run_generated(&cfg, &sc) {
             Ok(r) => r,
             Err(e) => {
                 skipped.push(format!("{name}: {e}"));

@@ -2,30 +2,12 @@
 //! (`landing.neutral_in_cycle_average`): on clean sensors the estimate before the pull is ≈ 0
 //! and the pull is read within a few per cent.
 mod common;
-use common::v5_model;
-use naoforce_observer::keys::InputLayout;
-use naoforce_observer::scenario::{
-    Generator, NoiseConfig, ScenarioConfig, ScenarioKind, sensor_keys,
-};
-use naoforce_observer::{Estimate, Observer, ObserverConfig};
+use common::run_generated;
+use naoforce_observer::scenario::{NoiseConfig, ScenarioConfig, ScenarioKind};
+use naoforce_observer::{Estimate, ObserverConfig};
 
 fn run(cfg: &ObserverConfig, sc: &ScenarioConfig) -> Vec<Estimate> {
-    let model = v5_model();
-    let layout = InputLayout::new(&model);
-    let map = layout.column_map(&sensor_keys()).unwrap();
-    let mut joints = model.zero_angles();
-    let mut obs = Observer::new(cfg, model.clone()).unwrap();
-    let mut est = Vec::new();
-    for row in Generator::new(sc, &model).unwrap() {
-        let row = row.unwrap();
-        let values: Vec<Option<f64>> = map
-            .iter()
-            .map(|m| m.and_then(|c| row.sensors.get(c).copied()))
-            .collect();
-        let s = layout.sample(row.time_s, &values, &mut joints).unwrap();
-        est.push(obs.step(&s));
-    }
-    est
+    run_generated(cfg, sc).unwrap().0
 }
 
 fn mean_x(est: &[Estimate], from_s: f64, to_s: f64) -> f64 {

@@ -6,6 +6,8 @@ use std::path::PathBuf;
 
 use naoforce_kinematics::{RobotModel, bundled};
 use naoforce_observer::keys::InputLayout;
+use naoforce_observer::scenario::{Generator, ScenarioConfig, TRUTH_COLUMNS, sensor_keys};
+use naoforce_observer::score::ForceSeries;
 use naoforce_observer::{Estimate, Observer, ObserverConfig};
 
 /// A parsed CSV: header and rows (empty cell = NaN), `#` lines skipped.
@@ -215,4 +217,34 @@ pub fn maybe_dump(tag: &str, s: &Session, est: &[Estimate]) {
             out,
         );
     }
+}
+
+/// Run the observer over a generated scenario: the estimates and the true force series.
+/// `Err` when the generator cannot produce the scenario (e.g. no leg solution for a lean).
+pub fn run_generated(
+    cfg: &ObserverConfig,
+    sc: &ScenarioConfig,
+) -> Result<(Vec<Estimate>, ForceSeries), String> {
+    let model = v5_model();
+    let layout = InputLayout::new(&model);
+    let map = layout
+        .column_map(&sensor_keys())
+        .expect("generator has every key");
+    let tx = TRUTH_COLUMNS.iter().position(|c| *c == "fext_x_N").unwrap();
+    let ty = TRUTH_COLUMNS.iter().position(|c| *c == "fext_y_N").unwrap();
+    let mut joints = model.zero_angles();
+    let mut obs = Observer::new(cfg, model.clone()).unwrap();
+    let mut est = Vec::new();
+    let mut truth = ForceSeries::default();
+    for row in Generator::new(sc, &model).map_err(|e| e.to_string())? {
+        let row = row.map_err(|e| e.to_string())?;
+        let values: Vec<Option<f64>> = map
+            .iter()
+            .map(|m| m.and_then(|c| row.sensors.get(c).copied()))
+            .collect();
+        let s = layout.sample(row.time_s, &values, &mut joints).unwrap();
+        est.push(obs.step(&s));
+        truth.push(row.time_s, row.truth[tx], row.truth[ty]);
+    }
+    Ok((est, truth))
 }
